@@ -1,0 +1,1 @@
+"""icwm_mj.sweep."""
