@@ -1,0 +1,363 @@
+"""The one interface of all world models: fit, predict, save, load.
+
+A world model maps x_t = (s_t, a_t) (plus the lagged history for R-ICWM) to ŝ_{t+1}. Inputs and
+targets are standardized with training-set statistics that live in the checkpoint. A model holds
+K >= 1 ensemble members trained together (``TrainConfig.ensemble_size``); ``predict`` returns their
+mean and ``predict_members`` each member's prediction.
+
+Checkpoints are directories with ``weights.pt`` (tensors only) and ``manifest.json`` (schema
+version, kind, configs, variable names, mask digest, training record and the SHA-256 of
+``weights.pt``). Both files are written atomically, the manifest last; ``load`` verifies the hash.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from icwm_mj.models.data import Transitions
+from icwm_mj.models.ensemble import member_generators
+from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
+from icwm_mj.models.gates import GATE_KINDS, prepare_mask
+from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
+
+SCHEMA_VERSION = 1
+_PREDICT_CHUNK = 8192
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of a world model (one config for all kinds; fields name the kinds they affect).
+
+    Attributes:
+        n_agents: number of agents; hidden width = ``hidden_per_agent * n_agents`` (paper: 32 per agent).
+        hidden_per_agent: hidden units per agent in every MLP (encoder/decoder for C-VAE).
+        n_hidden_layers: hidden layers of the MLPs (paper: 3).
+        gate: ``"input"`` (paper) or ``"matrix"`` (one network per output, each seeing Γ[:, j]).
+        lag: R-ICWM history length τ (the LSTM unrolls over x_{t-τ}, ..., x_t).
+        lstm_hidden: R-ICWM LSTM cell size (paper: 32).
+        head_layers: R-ICWM head depth (paper: 2 linear layers).
+        kl_weight: C-VAE weight of the KL term in the ELBO.
+        transition_noise: C-VAE std of ε in z' = ReLU(W_z(z ⊙ C) + W_a a + b) + ε (paper: N(0, I)).
+    """
+
+    n_agents: int = 1
+    hidden_per_agent: int = 32
+    n_hidden_layers: int = 3
+    gate: str = "input"
+    lag: int = 1
+    lstm_hidden: int = 32
+    head_layers: int = 2
+    kl_weight: float = 1.0
+    transition_noise: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_agents", "hidden_per_agent", "n_hidden_layers", "lstm_hidden", "head_layers"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
+        if self.lag < 0:
+            raise ConfigError(f"lag: must be >= 0, got {self.lag}")
+        if self.gate not in GATE_KINDS:
+            raise ConfigError(f"gate: must be one of {GATE_KINDS}, got {self.gate!r}")
+        if not (self.kl_weight >= 0 and math.isfinite(self.kl_weight)):
+            raise ConfigError(f"kl_weight: must be finite and >= 0, got {self.kl_weight}")
+        if not (self.transition_noise >= 0 and math.isfinite(self.transition_noise)):
+            raise ConfigError(f"transition_noise: must be finite and >= 0, got {self.transition_noise}")
+
+    @property
+    def hidden(self) -> int:
+        """Hidden width of the MLPs."""
+        return self.hidden_per_agent * self.n_agents
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temp file in the same folder, fsync, rename."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+class WorldModel:
+    """Base class: standardization, batched training, prediction, checkpoints.
+
+    Subclasses set ``kind``, ``mask_policy`` (``"none"``, ``"optional"``, ``"required"``,
+    ``"binary"``) and ``default_epochs``, and implement ``_build_core``, ``_loss`` and ``_forward``.
+    """
+
+    kind: ClassVar[str] = ""
+    mask_policy: ClassVar[str] = "optional"
+    default_epochs: ClassVar[int] = 50
+    _registry: ClassVar[dict[str, type["WorldModel"]]] = {}
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.kind:
+            WorldModel._registry[cls.kind] = cls
+
+    def __init__(self, config: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig()) -> None:
+        if not isinstance(config, ModelConfig):
+            raise TypeError(f"config: expected ModelConfig, got {type(config).__name__}")
+        if not isinstance(train, TrainConfig):
+            raise TypeError(f"train: expected TrainConfig, got {type(train).__name__}")
+        self.config = config
+        self.train_config = train
+        self.core: nn.Module | None = None
+        self.gate: np.ndarray | None = None
+        self.record: TrainRecord | None = None
+        self.state_names: tuple[str, ...] = ()
+        self.action_names: tuple[str, ...] = ()
+        self.device = torch.device("cpu")
+        self._stats: dict[str, torch.Tensor] = {}
+
+    # ---- subclass hooks -------------------------------------------------------------------------
+    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+                    generators: list[torch.Generator]) -> nn.Module:
+        raise NotImplementedError
+
+    def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Per-member training loss ``(K,)`` for member batches x ``(K, B, ...)``, y ``(K, B, d_s)``."""
+        raise NotImplementedError
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Deterministic standardized prediction ``(K, B, d_s)`` for ``x (K, B, ...)``."""
+        raise NotImplementedError
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    @property
+    def n_members(self) -> int:
+        return self.train_config.ensemble_size
+
+    @property
+    def d_s(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def d_a(self) -> int:
+        return len(self.action_names)
+
+    def _raw_inputs(self, states: np.ndarray, actions: np.ndarray,
+                    history: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """``(n, d_in)`` raw inputs (R-ICWM overrides to ``(n, τ + 1, d_in)``)."""
+        if history is not None:
+            raise DatasetError(f"history: {self.kind} uses no history; pass history=None")
+        return np.concatenate([states, actions], axis=-1)
+
+    def _check_arrays(self, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.core is None:
+            raise NotFittedError(f"{self.kind}: call fit() or load() first")
+        states = np.asarray(states, dtype=np.float64)
+        actions = np.asarray(actions, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != self.d_s:
+            raise DatasetError(f"states: expected shape (n, {self.d_s}), got {states.shape}")
+        if actions.ndim != 2 or actions.shape != (states.shape[0], self.d_a):
+            raise DatasetError(f"actions: expected shape ({states.shape[0]}, {self.d_a}), got {actions.shape}")
+        return states, actions
+
+    def history_for(self, data: Transitions) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ``history`` argument of ``predict`` for the rows of ``data`` (None: no history used)."""
+        return None
+
+    def _standardize_x(self, raw: np.ndarray) -> torch.Tensor:
+        x = torch.as_tensor(raw, dtype=torch.float32, device=self.device)
+        return (x - self._stats["x_mean"]) / self._stats["x_std"]
+
+    # ---- public API -----------------------------------------------------------------------------
+    def fit(self, train: Transitions, val: Transitions, mask: np.ndarray | None = None) -> "WorldModel":
+        """Train on ``train``, validate each epoch on ``val``; returns self.
+
+        Args:
+            train, val: transitions with the same variable names.
+            mask: None, ``(d_s + d_a,)`` input gate or ``(d_s + d_a, d_s)`` input×output mask in [0, 1].
+        """
+        for name, data in (("train", train), ("val", val)):
+            if not isinstance(data, Transitions):
+                raise TypeError(f"{name}: expected Transitions, got {type(data).__name__}")
+        if (val.state_names, val.action_names) != (train.state_names, train.action_names):
+            raise DatasetError("val: variable names differ from train's")
+        d_s, d_a = len(train.state_names), len(train.action_names)
+        if self.mask_policy == "none" and mask is not None:
+            raise MaskError(f"mask: {self.kind} is the dense baseline and takes no mask")
+        if self.mask_policy in ("required", "binary") and mask is None:
+            raise MaskError(f"mask: {self.kind} needs a causal mask")
+        self.gate = prepare_mask(mask, d_s + d_a, d_s, self.config.gate,
+                                 require_binary=self.mask_policy == "binary")
+        self.state_names, self.action_names = train.state_names, train.action_names
+        cfg = self.train_config
+        torch.set_num_threads(cfg.n_threads)
+        self.device = resolve_device(cfg.device)
+
+        raw_x = self._raw_inputs(train.states, train.actions, self.history_for(train))
+        flat = raw_x if raw_x.ndim == 2 else raw_x[:, -1]
+        y_std = train.next_states.std(axis=0)
+        x_std = flat.std(axis=0)
+        self._stats = {
+            "x_mean": torch.tensor(flat.mean(axis=0), dtype=torch.float32),
+            "x_std": torch.tensor(np.where(x_std > 1e-8, x_std, 1.0), dtype=torch.float32),
+            "y_mean": torch.tensor(train.next_states.mean(axis=0), dtype=torch.float32),
+            "y_std": torch.tensor(np.where(y_std > 1e-8, y_std, 1.0), dtype=torch.float32),
+        }
+        self._stats = {k: v.to(self.device) for k, v in self._stats.items()}
+        gens = member_generators(cfg.seed, self.n_members)
+        gate_t = None if self.gate is None else torch.tensor(self.gate)
+        self.core = self._build_core(d_s, d_a, gate_t, gens).to(self.device)
+        self._noise = torch.Generator(device=self.device).manual_seed(cfg.seed)
+
+        x_tr = self._standardize_x(raw_x)
+        y_tr = self._standardize_y(train.next_states)
+        x_va = self._standardize_x(self._raw_inputs(val.states, val.actions, self.history_for(val)))
+        y_va = self._standardize_y(val.next_states)
+        k = self.n_members
+
+        def batch_loss(rows: torch.Tensor) -> torch.Tensor:
+            return self._loss(x_tr[rows], y_tr[rows])
+
+        def val_score() -> torch.Tensor:
+            pred = self._chunked_forward(x_va)
+            return ((pred - y_va) ** 2).mean(dim=(1, 2))
+
+        epochs = cfg.epochs or self.default_epochs
+        self.record = run_training(self.core, k, train.n, batch_loss, val_score, gens, epochs, cfg,
+                                   self.device, desc=f"{self.kind} x{k}")
+        self.core.eval()
+        return self
+
+    def _standardize_y(self, y: np.ndarray) -> torch.Tensor:
+        t = torch.as_tensor(y, dtype=torch.float32, device=self.device)
+        return (t - self._stats["y_mean"]) / self._stats["y_std"]
+
+    def _chunked_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x (n, ...)`` standardized -> ``(K, n, d_s)`` standardized, in chunks, no grad."""
+        outs = []
+        with torch.no_grad():
+            for i in range(0, x.shape[0], _PREDICT_CHUNK):
+                xb = x[i:i + _PREDICT_CHUNK]
+                outs.append(self._forward(xb.unsqueeze(0).expand(self.n_members, *xb.shape)))
+        return torch.cat(outs, dim=1)
+
+    def predict_members(self, states: np.ndarray, actions: np.ndarray,
+                        history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Each member's ŝ_{t+1}: ``(K, n, d_s)`` for states ``(n, d_s)``, actions ``(n, d_a)``.
+
+        ``history`` (R-ICWM only): past states ``(n, τ, d_s)`` and actions ``(n, τ, d_a)``, oldest first.
+        """
+        states, actions = self._check_arrays(states, actions)
+        x = self._standardize_x(self._raw_inputs(states, actions, history))
+        y = self._chunked_forward(x) * self._stats["y_std"] + self._stats["y_mean"]
+        return y.cpu().numpy().astype(np.float64)
+
+    def predict(self, states: np.ndarray, actions: np.ndarray,
+                history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """ŝ_{t+1} ``(n, d_s)``: the mean over ensemble members."""
+        return self.predict_members(states, actions, history).mean(axis=0)
+
+    def predict_dataset(self, data: Transitions) -> np.ndarray:
+        """ŝ_{t+1} ``(n, d_s)`` for every row of ``data`` (history rebuilt from its episodes)."""
+        if (data.state_names, data.action_names) != (self.state_names, self.action_names):
+            raise DatasetError("data: variable names differ from the model's")
+        return self.predict(data.states, data.actions, self.history_for(data))
+
+    @property
+    def target_std(self) -> np.ndarray:
+        """``(d_s,)`` training std of s_{t+1} (the unit of "normalized" widths)."""
+        if self.core is None:
+            raise NotFittedError(f"{self.kind}: call fit() or load() first")
+        return self._stats["y_std"].cpu().numpy().astype(np.float64)
+
+    # ---- checkpoints ----------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the checkpoint directory ``path`` (created if missing); returns it."""
+        if self.core is None or self.record is None:
+            raise NotFittedError(f"{self.kind}: call fit() before save()")
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        tensors = {"core": {k: v.cpu() for k, v in self.core.state_dict().items()},
+                   "stats": {k: v.cpu() for k, v in self._stats.items()}}
+        buf = io.BytesIO()
+        torch.save(tensors, buf)
+        blob = buf.getvalue()
+        manifest = {
+            "schema_version": SCHEMA_VERSION,
+            "kind": self.kind,
+            "model_config": asdict(self.config),
+            "train_config": asdict(self.train_config),
+            "state_names": list(self.state_names),
+            "action_names": list(self.action_names),
+            "mask": None if self.gate is None else {
+                "shape": list(self.gate.shape), "values": self.gate.astype(float).tolist(),
+                "sha256": _sha256(self.gate.tobytes())},
+            "record": asdict(self.record),
+            "weights_sha256": _sha256(blob),
+        }
+        _atomic_write(path / "weights.pt", blob)
+        _atomic_write(path / "manifest.json", json.dumps(manifest, indent=1).encode())
+        return path
+
+    @staticmethod
+    def load(path: str | os.PathLike, device: str = "auto") -> "WorldModel":
+        """Load a checkpoint written by :meth:`save` (any kind); verifies the weights' hash."""
+        path = Path(path)
+        try:
+            manifest = json.loads((path / "manifest.json").read_text())
+            blob = (path / "weights.pt").read_bytes()
+        except (OSError, json.JSONDecodeError) as err:
+            raise CheckpointError(f"path: cannot read checkpoint at {path}: {err}") from err
+        if manifest.get("schema_version") != SCHEMA_VERSION:
+            raise CheckpointError(f"schema_version: expected {SCHEMA_VERSION}, got {manifest.get('schema_version')}")
+        if _sha256(blob) != manifest.get("weights_sha256"):
+            raise CheckpointError(f"weights_sha256: {path / 'weights.pt'} does not match its manifest")
+        cls = WorldModel._registry.get(manifest.get("kind", ""))
+        if cls is None:
+            raise CheckpointError(f"kind: unknown model kind {manifest.get('kind')!r}")
+        train_cfg = dataclasses.replace(TrainConfig(**manifest["train_config"]), device=device)
+        model = cls(ModelConfig(**manifest["model_config"]), train_cfg)
+        model.state_names = tuple(manifest["state_names"])
+        model.action_names = tuple(manifest["action_names"])
+        mask = manifest["mask"]
+        model.gate = None if mask is None else np.asarray(mask["values"], dtype=np.float32).reshape(mask["shape"])
+        if model.gate is not None and _sha256(model.gate.tobytes()) != mask["sha256"]:
+            raise CheckpointError("mask: stored gate values do not match their sha256")
+        model.record = TrainRecord.from_dict(manifest["record"])
+        model.device = resolve_device(device)
+        tensors = torch.load(io.BytesIO(blob), map_location=model.device, weights_only=True)
+        gens = member_generators(0, model.n_members)
+        gate_t = None if model.gate is None else torch.tensor(model.gate)
+        model.core = model._build_core(model.d_s, model.d_a, gate_t, gens).to(model.device)
+        model.core.load_state_dict(tensors["core"])
+        model.core.eval()
+        model._stats = {k: v.to(model.device) for k, v in tensors["stats"].items()}
+        model._noise = torch.Generator(device=model.device).manual_seed(model.train_config.seed)
+        return model
+
+
+def load_model(path: str | os.PathLike, device: str = "auto") -> WorldModel:
+    """Load any world-model checkpoint directory."""
+    return WorldModel.load(path, device)

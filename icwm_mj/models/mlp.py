@@ -1,0 +1,80 @@
+"""The MLP world models: AWM, FOCUS, BC-WM and ICWM (paper Appendix "Baseline Architectures").
+
+All four are ŝ_{t+1} = MLP_3(x_t ⊙ C) with 3 hidden layers of 32 units per agent; they differ only
+in the mask they accept (the data they are trained on is the caller's choice: the paper trains FOCUS
+and BC-WM on σ = 0 data):
+
+* AWM: no mask (dense).
+* FOCUS: binary mask from the PC algorithm.
+* BC-WM: binary mask from PCMCI+.
+* ICWM: soft mask Γ = sigmoid(log(α/(p+ε))/κ) from PCMCI+ p-values.
+
+With ``gate="matrix"`` the model is d_s per-output MLPs (output j sees x ⊙ Γ[:, j]), all evaluated
+in one grouped matmul.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from icwm_mj.models.base import WorldModel
+from icwm_mj.models.ensemble import GroupedMLP, from_groups, to_groups
+from icwm_mj.models.gates import apply_gate
+
+
+class MLPCore(nn.Module):
+    """K gated MLPs: ``(K, B, d_in)`` standardized inputs -> ``(K, B, d_s)``."""
+
+    def __init__(self, d_in: int, d_s: int, hidden: int, n_layers: int, gate: torch.Tensor | None,
+                 generators: list[torch.Generator]) -> None:
+        super().__init__()
+        self.n_members = len(generators)
+        self.m = d_s if gate is not None and gate.ndim == 2 else 1
+        out = 1 if self.m > 1 else d_s
+        self.register_buffer("gate", gate)
+        self.mlp = GroupedMLP(generators, self.m, [d_in] + [hidden] * n_layers + [out])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = to_groups(apply_gate(x, self.gate), self.m)
+        return from_groups(self.mlp(x), self.n_members, self.m)
+
+
+class _MLPWorldModel(WorldModel):
+    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+                    generators: list[torch.Generator]) -> nn.Module:
+        return MLPCore(d_s + d_a, d_s, self.config.hidden, self.config.n_hidden_layers, gate, generators)
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.core(x)
+
+    def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return ((self.core(x) - y) ** 2).mean(dim=(1, 2))
+
+
+class AWM(_MLPWorldModel):
+    """Associative world model: dense MLP_3([s_t, a_t]); takes no mask."""
+
+    kind = "awm"
+    mask_policy = "none"
+
+
+class FOCUS(_MLPWorldModel):
+    """FOCUS baseline: MLP_3([s_t, a_t] ⊙ C) with a binary PC-algorithm mask C."""
+
+    kind = "focus"
+    mask_policy = "binary"
+
+
+class BCWM(_MLPWorldModel):
+    """Behavioral-cloning world model: MLP_3(v_t ⊙ C) with a binary PCMCI+ mask C."""
+
+    kind = "bcwm"
+    mask_policy = "binary"
+
+
+class ICWM(_MLPWorldModel):
+    """Implicit causal world model: MLP_3(v_t ⊙ Γ) with the soft PCMCI+ mask Γ."""
+
+    kind = "icwm"
+    mask_policy = "required"
