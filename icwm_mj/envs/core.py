@@ -1,0 +1,302 @@
+"""The batched multi-agent simulator on ``mujoco.batch.Batch``.
+
+:class:`Sim` owns B worlds of one compiled scene and steps them together (closed loop, one C call
+per substep for all worlds; bit-identical to looping ``mj_step`` over single worlds). Env classes
+(navigation, give_way, two_door) subclass it and supply the schema, spawn rule, action mapping,
+observation, reward and termination; the base class does validation, pins, placement, snapshots
+and blow-up detection.
+
+Array conventions: ``state`` (B, n_state) in the env's :class:`~icwm_mj.envs.schema.Schema`,
+``obs`` (B, n_agents, obs_dim) policy inputs, ``actions`` (B, n_agents, action_dim) in [-1, 1],
+``reward`` (B, n_agents), ``terminated``/``truncated`` (B,) bool.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+
+from icwm_mj.envs.schema import MISSING, Schema, Var
+from icwm_mj.scenes.builder import Physics, build_model
+from icwm_mj.scenes.layout import Layout
+
+ACTION_TOL = 1e-6
+
+
+class ActionError(ValueError):
+    """Actions are non-finite, out of range or the wrong shape."""
+
+
+class PhysicsError(RuntimeError):
+    """The simulation blew up (MuJoCo warning or non-finite state); ``worlds`` lists which."""
+
+    def __init__(self, message: str, worlds: list[int]):
+        self.worlds = worlds
+        super().__init__(message)
+
+
+@dataclass
+class StepResult:
+    """What one step of all B worlds returns."""
+
+    state: np.ndarray       # (B, n_state) next state, observation mode applied
+    obs: np.ndarray         # (B, n_agents, obs_dim) next policy inputs
+    reward: np.ndarray      # (B, n_agents)
+    terminated: np.ndarray  # (B,) bool: the task ended (success or failure)
+    truncated: np.ndarray   # (B,) bool: the step limit was reached
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SimState:
+    """A full snapshot of all worlds: MuJoCo state rows plus the env's own per-world arrays."""
+
+    physics: np.ndarray
+    extra: dict[str, np.ndarray]
+
+
+class Sim:
+    """B worlds of one env. Subclasses set the class attributes and implement the ``_`` hooks."""
+
+    name: ClassVar[str]
+    obs_modes: ClassVar[tuple[str, ...]] = ("full",)
+    action_dim: ClassVar[int] = 2
+    action_labels: ClassVar[tuple[str, ...]] = ("ux", "uy")
+    substeps: ClassVar[int] = 1
+    max_steps: ClassVar[int] = 500
+
+    def __init__(self, layout: Layout, *, obs: str = "full", batch: int = 1, seed: int = 0,
+                 nthread: int = 1):
+        if layout.env != self.name:
+            raise ValueError(f"layout.env {layout.env!r} does not match env {self.name!r}")
+        if obs not in self.obs_modes:
+            raise ValueError(f"obs {obs!r}: env {self.name!r} supports {self.obs_modes}")
+        if not isinstance(batch, int) or batch < 1:
+            raise ValueError(f"batch must be a positive integer, got {batch!r}")
+        self.layout = layout
+        self.obs_mode = obs
+        self.n_agents = layout.n_agents
+        self.B = batch
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.model, self.xml = build_model(layout, self.physics())
+        self.sim = mjbatch.Batch(self.model, batch, nthread=nthread)
+        self.qpos = self.sim.bind("qpos")
+        self.qvel = self.sim.bind("qvel")
+        self.ctrl = self.sim.bind("ctrl")
+        self.qfrc = self.sim.bind("qfrc_applied")
+        self.mocap = self.sim.bind("mocap_pos")
+        m = self.model
+        self._qx = np.array([[m.jnt_qposadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
+        self._vx = np.array([[m.jnt_dofadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
+        self._act = np.array([[m.actuator(f"agent{i}/f{a}").id for a in "xy"] for i in range(self.n_agents)])
+        self._goal_mocap = np.array([m.body_mocapid[m.body(f"goal{i}/body").id] for i in range(self.n_agents)])
+        self.t = np.zeros(batch, np.int64)
+        self.pinned = np.zeros((batch, self.n_agents), bool)
+        self.pin_pos = np.zeros((batch, self.n_agents, 2))
+        self._warn = self.sim.warning[..., 0].copy()
+        self.schema = self.state_schema()
+        self.action_schema = Schema(tuple(Var(f"agent{i}.{c}", "action", i) for i in range(self.n_agents)
+                                          for c in self.action_labels))
+        self._extra_keys: tuple[str, ...] = ()
+        self._init_extra()
+        self.reset()
+
+    # ------------------------------------------------------------------ hooks (subclasses)
+    @classmethod
+    def physics(cls) -> Physics:
+        raise NotImplementedError
+
+    def state_schema(self) -> Schema:
+        raise NotImplementedError
+
+    def _init_extra(self) -> None:
+        """Allocate the env's per-world arrays; list their attribute names in _extra_keys."""
+
+    def _spawn(self, ids: np.ndarray) -> None:
+        """Draw start positions (and goals) for worlds ``ids`` with ``self.rng``."""
+        raise NotImplementedError
+
+    def _after_placement(self, ids: np.ndarray) -> None:
+        """Refresh derived per-world quantities (shaping distances, controllers) after a reset."""
+
+    def _apply_actions(self, u: np.ndarray) -> None:
+        """Write the validated actions (B, n_agents, action_dim) into ctrl and per-step state."""
+        raise NotImplementedError
+
+    def _substep(self, k: int) -> None:
+        """Called before substep ``k`` (0..substeps-1); default none."""
+
+    def _after_substep(self, k: int) -> None:
+        """Called after substep ``k``; default none."""
+
+    def true_state(self) -> np.ndarray:
+        """(B, n_state) noiseless, unmasked state."""
+        raise NotImplementedError
+
+    def _degrade(self, state: np.ndarray) -> np.ndarray:
+        """Apply the observation mode to a true state (mask with MISSING, add noise)."""
+        return state
+
+    def observations(self, state: np.ndarray) -> np.ndarray:
+        """(B, n_agents, obs_dim) policy inputs from a (degraded) state; MISSING shown as 0."""
+        raise NotImplementedError
+
+    def _reward(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _terminated(self) -> np.ndarray:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def obs_dim(self) -> int:
+        return int(self.observations(self.state()).shape[-1])
+
+    def positions(self) -> np.ndarray:
+        """(B, n_agents, 2) agent centres."""
+        return self.qpos[:, self._qx]
+
+    def velocities(self) -> np.ndarray:
+        """(B, n_agents, 2) agent velocities."""
+        return self.qvel[:, self._vx]
+
+    def goals(self) -> np.ndarray:
+        """(B, n_agents, 2) goal positions."""
+        return self.mocap[:, self._goal_mocap, :2]
+
+    def state(self) -> np.ndarray:
+        """(B, n_state) the current state with the observation mode applied."""
+        return self._degrade(self.true_state())
+
+    def _ids(self, ids: Any) -> np.ndarray:
+        out = np.arange(self.B) if ids is None else np.atleast_1d(np.asarray(ids, dtype=np.int64))
+        if out.size and (out.min() < 0 or out.max() >= self.B):
+            raise IndexError(f"world ids {out.tolist()} out of range for batch {self.B}")
+        return out
+
+    def reset(self, ids: Any = None, *, seed: int | None = None) -> np.ndarray:
+        """Start new episodes in worlds ``ids`` (all by default); returns the (B, n_state) state."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        ids = self._ids(ids)
+        self.sim.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.t[ids] = 0
+        self.pinned[ids] = False
+        self._spawn(ids)
+        self._forward(ids)
+        return self.state()
+
+    def place(self, agent: int, position: Any = None, velocity: Any = None, ids: Any = None) -> None:
+        """Set an agent's position and/or velocity in worlds ``ids`` (start-state control)."""
+        ids = self._ids(ids)
+        self._check_agent(agent)
+        if position is not None:
+            p = np.broadcast_to(np.asarray(position, float), (len(ids), 2))
+            self.qpos[np.ix_(ids, self._qx[agent])] = p
+            self.pin_pos[ids, agent] = np.where(self.pinned[ids, agent, None], p, self.pin_pos[ids, agent])
+        if velocity is not None:
+            self.qvel[np.ix_(ids, self._vx[agent])] = np.broadcast_to(np.asarray(velocity, float), (len(ids), 2))
+        self._forward(ids)
+
+    def set_goal(self, agent: int, position: Any, ids: Any = None) -> None:
+        """Move agent ``agent``'s goal in worlds ``ids``."""
+        ids = self._ids(ids)
+        self._check_agent(agent)
+        self.mocap[ids, self._goal_mocap[agent], :2] = np.broadcast_to(np.asarray(position, float), (len(ids), 2))
+        self._forward(ids)
+
+    def pin(self, agent: int, position: Any = None, ids: Any = None) -> None:
+        """Hold an agent fixed (zero velocity) at ``position`` (default: where it is) until reset."""
+        ids = self._ids(ids)
+        self._check_agent(agent)
+        if position is not None:
+            self.qpos[np.ix_(ids, self._qx[agent])] = np.broadcast_to(np.asarray(position, float), (len(ids), 2))
+        self.pin_pos[ids, agent] = self.qpos[np.ix_(ids, self._qx[agent])]
+        self.qvel[np.ix_(ids, self._vx[agent])] = 0.0
+        self.pinned[ids, agent] = True
+        self._forward(ids)
+
+    def unpin(self, agent: int, ids: Any = None) -> None:
+        self.pinned[self._ids(ids), agent] = False
+
+    def get_state(self) -> SimState:
+        """A snapshot of every world (restore it with :meth:`set_state`)."""
+        extra = {k: np.copy(getattr(self, k)) for k in ("t", "pinned", "pin_pos") + self._extra_keys}
+        extra["rng"] = np.array(self.rng.bit_generator.state, dtype=object)
+        return SimState(self.sim.state.copy(), extra)
+
+    def set_state(self, snapshot: SimState) -> None:
+        self.sim.state[...] = snapshot.physics
+        for k, v in snapshot.extra.items():
+            if k == "rng":
+                self.rng.bit_generator.state = v.item()
+            else:
+                getattr(self, k)[...] = v
+        self.sim.forward()
+
+    def step(self, actions: Any) -> StepResult:
+        """Advance every world by one control step (``substeps`` MuJoCo steps)."""
+        u = self._validate(actions)
+        u[self.pinned] = 0.0
+        self._apply_actions(u)
+        pins = self.pinned.any()
+        for k in range(self.substeps):
+            self._substep(k)
+            self.sim.step()
+            if pins:
+                self._hold_pins()
+            self._after_substep(k)
+        self._check_physics()
+        self.t += 1
+        state = self.state()
+        return StepResult(state=state, obs=self.observations(state), reward=self._reward(),
+                          terminated=self._terminated(), truncated=self.t >= self.max_steps)
+
+    # ------------------------------------------------------------------ internals
+    def _forward(self, ids: np.ndarray) -> None:
+        if self.pinned[ids].any():
+            self._hold_pins()
+        self.sim.forward(ids)
+        self._after_placement(ids)
+
+    def _hold_pins(self) -> None:
+        b, a = np.nonzero(self.pinned)
+        self.qpos[b[:, None], self._qx[a]] = self.pin_pos[b, a]
+        self.qvel[b[:, None], self._vx[a]] = 0.0
+
+    def _check_agent(self, agent: int) -> None:
+        if not 0 <= agent < self.n_agents:
+            raise IndexError(f"agent {agent} out of range (n_agents={self.n_agents})")
+
+    def _validate(self, actions: Any) -> np.ndarray:
+        u = np.array(actions, dtype=np.float64)
+        want = (self.B, self.n_agents, self.action_dim)
+        if u.shape != want:
+            raise ActionError(f"actions: expected shape {want}, got {u.shape}")
+        bad = ~np.isfinite(u) | (np.abs(u) > 1.0 + ACTION_TOL)
+        if bad.any():
+            b, i, k = (int(x) for x in np.argwhere(bad)[0])
+            raise ActionError(f"actions[{b}] agent{i}.{self.action_labels[k]} = {u[b, i, k]!r}: "
+                              f"must be finite and in [-1, 1]")
+        return np.clip(u, -1.0, 1.0)
+
+    def _check_physics(self) -> None:
+        warn = self.sim.warning[..., 0]
+        new = np.nonzero((warn > self._warn).any(axis=1))[0]
+        self._warn = warn.copy()
+        finite = np.isfinite(self.sim.state).all(axis=1)
+        bad = sorted(set(new.tolist()) | set(np.nonzero(~finite)[0].tolist()))
+        if bad:
+            kinds = [mujoco.mjtWarning(k).name for k in np.nonzero((warn[bad] > 0).any(axis=0))[0]]
+            raise PhysicsError(f"{self.name}: physics blew up in worlds {bad[:10]} "
+                               f"(MuJoCo warnings {kinds or 'none'}, non-finite state: {not finite.all()})", bad)
+
+
+def mask_missing(values: np.ndarray) -> np.ndarray:
+    """Policy-ready copy: entries equal to MISSING become 0."""
+    return np.where(values == MISSING, 0.0, values)

@@ -1,0 +1,121 @@
+"""VMAS navigation on MuJoCo: N holonomic spheres driving to their own goals.
+
+Physics as VMAS (``reference/environments.md`` §1, §3): sphere r = 0.1, mass 1, force actions in
+[-1, 1]^2 clipped radially to norm 1, dt = 0.1 in 2 semi-implicit Euler substeps of 0.05 s, drag
+as ``v *= 0.75`` once per control step (reproduces VMAS free motion exactly), an arena bounded by
+walls so centres stay in [-1, 1]^2, goals as non-colliding mocap sites, 12 lidar rays of range
+0.35 that see other agents. Reward (shared, as VMAS ``shared_rew=True``): sum over agents of the
+decrease in goal distance, +0.01 on steps where every agent is within 0.05 of its goal, and -1 to
+each agent per other agent within a surface gap of 0.005. Terminated when every agent is within
+0.1 of its goal; truncated at 500 steps.
+
+State per agent i (the paper's V_full): ``agent{i}.x, .y, .vx, .vy``, the goal offsets
+``agent{i}.goal{j}.dx/.dy = pos_i - goal_j`` for every agent j, and ``agent{i}.lidar00..11``
+(distance, 0.35 = nothing seen). ``partial``: offsets to peers' goals (j != i) are MISSING.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icwm_mj.envs.core import Sim, mask_missing
+from icwm_mj.envs.schema import MISSING, Schema, Var
+from icwm_mj.envs.sensors import lidar, ray_directions
+from icwm_mj.scenes.builder import Physics
+
+DRAG = 0.25
+N_RAYS = 12
+LIDAR_RANGE = 0.35
+GOAL_RADIUS = 0.05           # reward: on goal
+DONE_RADIUS = 0.1            # termination: every agent within the agent radius of its goal
+FINAL_REWARD = 0.01
+COLLISION_PENALTY = -1.0
+COLLISION_GAP = 0.005
+SPAWN_MIN_DIST = 0.25        # 2r + 0.05 between any two of agents and goals
+
+
+class Navigation(Sim):
+    name = "navigation"
+    obs_modes = ("full", "partial")
+    substeps = 2
+    max_steps = 500
+
+    @classmethod
+    def physics(cls) -> Physics:
+        return Physics(timestep=0.05, integrator="Euler", force_limit=1.0, lidar_rays=N_RAYS,
+                       lidar_range=LIDAR_RANGE)
+
+    def state_schema(self) -> Schema:
+        out: list[Var] = []
+        for i in range(self.n_agents):
+            out += [Var(f"agent{i}.x", "position", i), Var(f"agent{i}.y", "position", i),
+                    Var(f"agent{i}.vx", "velocity", i), Var(f"agent{i}.vy", "velocity", i)]
+            for j in range(self.n_agents):
+                out += [Var(f"agent{i}.goal{j}.dx", "goal", i), Var(f"agent{i}.goal{j}.dy", "goal", i)]
+            out += [Var(f"agent{i}.lidar{k:02d}", "lidar", i) for k in range(N_RAYS)]
+        return Schema(tuple(out))
+
+    def _init_extra(self) -> None:
+        self.prev_dist = np.zeros((self.B, self.n_agents))
+        self._extra_keys = ("prev_dist",)
+        self._dirs = ray_directions(N_RAYS)
+        self._block = 4 + 2 * self.n_agents + N_RAYS
+        peer = np.ones((self.n_agents, self.n_agents), bool) & ~np.eye(self.n_agents, dtype=bool)
+        cols = [i * self._block + 4 + 2 * j + c for i in range(self.n_agents)
+                for j in range(self.n_agents) if peer[i, j] for c in (0, 1)]
+        self._peer_goal_cols = np.array(cols, dtype=np.int64)
+
+    def _spawn(self, ids: np.ndarray) -> None:
+        region = self.layout.spawn[0]
+        g = self.layout.goal_region or region
+        for b in ids:
+            pts: list[np.ndarray] = []
+            while len(pts) < 2 * self.n_agents:  # agents first, then goals (VMAS order)
+                box = region if len(pts) < self.n_agents else g
+                p = self.rng.uniform(box.lo, box.hi)
+                if all(np.hypot(*(p - q)) >= SPAWN_MIN_DIST for q in pts):
+                    pts.append(p)
+            for i in range(self.n_agents):
+                self.qpos[b, self._qx[i]] = pts[i]
+                self.mocap[b, self._goal_mocap[i], :2] = pts[self.n_agents + i]
+
+    def _distances(self) -> np.ndarray:
+        return np.linalg.norm(self.positions() - self.goals(), axis=-1)
+
+    def _after_placement(self, ids: np.ndarray) -> None:
+        self.prev_dist[ids] = self._distances()[ids]
+
+    def _apply_actions(self, u: np.ndarray) -> None:
+        norm = np.linalg.norm(u, axis=-1, keepdims=True)
+        u = np.where(norm > 1.0, u / np.maximum(norm, 1e-12), u)        # radial clip to |u| <= 1
+        self.qvel[:, self._vx.ravel()] *= 1.0 - DRAG                     # VMAS drag, once per step
+        self.ctrl[:, self._act.ravel()] = u.reshape(self.B, -1)
+
+    def true_state(self) -> np.ndarray:
+        pos, vel, goals = self.positions(), self.velocities(), self.goals()
+        offsets = pos[:, :, None, :] - goals[:, None, :, :]                 # (B, i, j, 2)
+        rays = lidar(pos, self.layout.agent_radius, self._dirs, LIDAR_RANGE)
+        blocks = np.concatenate([pos, vel, offsets.reshape(self.B, self.n_agents, -1), rays], axis=-1)
+        return blocks.reshape(self.B, -1)
+
+    def _degrade(self, state: np.ndarray) -> np.ndarray:
+        if self.obs_mode == "partial":
+            state = state.copy()
+            state[:, self._peer_goal_cols] = MISSING
+        return state
+
+    def observations(self, state: np.ndarray) -> np.ndarray:
+        return mask_missing(state.reshape(self.B, self.n_agents, self._block))
+
+    def _reward(self) -> np.ndarray:
+        dist = self._distances()
+        shaping = (self.prev_dist - dist).sum(axis=1, keepdims=True)
+        self.prev_dist = dist
+        final = np.where((dist < GOAL_RADIUS).all(axis=1, keepdims=True), FINAL_REWARD, 0.0)
+        pos = self.positions()
+        gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1) - 2 * self.layout.agent_radius
+        hits = (gap <= COLLISION_GAP) & ~np.eye(self.n_agents, dtype=bool)
+        return shaping + final + COLLISION_PENALTY * hits.sum(axis=2)
+
+    def _terminated(self) -> np.ndarray:
+        return (self._distances() < DONE_RADIUS).all(axis=1)

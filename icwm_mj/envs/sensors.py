@@ -1,0 +1,42 @@
+"""Lidar: rays from each agent's centre, cast against the other agents' spheres.
+
+VMAS's navigation lidar senses other agents only (not walls, not goals). MuJoCo's ``rangefinder``
+sensor sees every geom, walls included, so the rays are cast here, vectorised over worlds,
+agents and rays; the result equals ``mujoco.mj_multiRay`` with ``flg_static=0`` from the rig's
+sites (``tests/envs/test_sensors.py`` checks this against MuJoCo).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def ray_directions(n_rays: int) -> np.ndarray:
+    """(n_rays, 2) unit vectors at angles 2*pi*k/n_rays from +x (VMAS's ray layout)."""
+    theta = 2 * np.pi * np.arange(n_rays) / n_rays
+    return np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+
+
+def lidar(positions: np.ndarray, radius: float, directions: np.ndarray, max_range: float) -> np.ndarray:
+    """Distances from each agent along each ray to the first other agent, capped at max_range.
+
+    Args:
+        positions: (B, n_agents, 2) agent centres.
+        radius: agent sphere radius.
+        directions: (n_rays, 2) unit ray directions.
+        max_range: cap (returned where nothing is hit).
+    Returns:
+        (B, n_agents, n_rays) distances.
+    """
+    B, n, _ = positions.shape
+    rel = positions[:, :, None, :] - positions[:, None, :, :]            # (B, i, j, 2): p_i - p_j
+    b = np.einsum("bijc,kc->bijk", rel, directions)                        # d . (p_i - p_j)
+    c = (rel ** 2).sum(-1)[..., None] - radius ** 2                        # |p_i - p_j|^2 - r^2
+    disc = b * b - c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    near, far = -b - root, -b + root
+    t = np.where(near >= 0, near, far)                                     # inside a sphere: exit point
+    hit = (disc >= 0) & (t >= 0)
+    hit &= ~np.eye(n, dtype=bool)[None, :, :, None]                        # not itself
+    dist = np.where(hit, t, np.inf).min(axis=2)
+    return np.minimum(dist, max_range)
