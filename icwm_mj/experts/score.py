@@ -1,0 +1,104 @@
+"""Task success, defined once per env, and the seeded evaluation of an expert over K episodes.
+
+Success (an episode succeeds if the condition holds at any step before it ends):
+- navigation: the env's termination, every agent within 0.1 (its radius) of its own goal at the
+  same step, before the 500-step truncation.
+- give_way: both agents within 0.08 of their goals at the same step (the env's +0.01 condition;
+  give_way never terminates, so episodes run the full 500 steps).
+- two_door: the env's success flag (red door opened first, then blue).
+
+The return of an episode is the sum over its steps of the agents' mean reward; its length is the
+number of steps until termination or truncation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from icwm_mj.envs import make
+from icwm_mj.envs.core import Sim, StepResult
+from icwm_mj.envs.give_way import GOAL_RADIUS as GW_GOAL_RADIUS
+from icwm_mj.experts.base import Expert
+
+
+def _navigation(sim: Sim, r: StepResult) -> np.ndarray:
+    return np.asarray(r.terminated, bool)
+
+
+def _give_way(sim: Sim, r: StepResult) -> np.ndarray:
+    return (np.linalg.norm(sim.positions() - sim.goals(), axis=-1) < GW_GOAL_RADIUS).all(axis=1)
+
+
+def _two_door(sim: Sim, r: StepResult) -> np.ndarray:
+    return np.asarray(r.info["success"], bool)
+
+
+SUCCESS: dict[str, Callable[[Sim, StepResult], np.ndarray]] = {
+    "navigation": _navigation, "give_way": _give_way, "two_door": _two_door}
+
+
+@dataclass(frozen=True)
+class Score:
+    """Seeded evaluation of one expert: per-episode arrays and their summaries."""
+
+    success: np.ndarray     # (K,) bool
+    returns: np.ndarray     # (K,) sum over steps of the agents' mean reward
+    lengths: np.ndarray     # (K,) steps until the episode ended
+
+    @property
+    def success_rate(self) -> float:
+        return float(self.success.mean())
+
+    @property
+    def mean_return(self) -> float:
+        return float(self.returns.mean())
+
+    @property
+    def mean_length(self) -> float:
+        return float(self.lengths.mean())
+
+    def to_dict(self) -> dict:
+        return {"episodes": int(self.success.size), "success_rate": self.success_rate,
+                "mean_return": self.mean_return, "mean_length": self.mean_length}
+
+
+def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, obs: str = "full",
+                    episodes: int = 100, seed: int = 0, batch: int = 100) -> Score:
+    """Run ``episodes`` fresh episodes of ``expert`` (``batch`` worlds at a time, world k of chunk c
+    seeded by ``seed`` + c) and score them with :data:`SUCCESS`."""
+    if env not in SUCCESS:
+        raise ValueError(f"env {env!r}: no success definition (known: {', '.join(sorted(SUCCESS))})")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    done_eps = 0
+    chunk = 0
+    while done_eps < episodes:
+        B = min(batch, episodes - done_eps)
+        sim = make(env, n_agents=n_agents, obs=obs, batch=B, seed=seed + chunk)
+        parts.append(_rollout(expert, sim, SUCCESS[env]))
+        done_eps += B
+        chunk += 1
+    s, r, n = (np.concatenate(x) for x in zip(*parts))
+    return Score(success=s, returns=r, lengths=n)
+
+
+def _rollout(expert: Expert, sim: Sim, success: Callable[[Sim, StepResult], np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    B = sim.B
+    obs = sim.observations(sim.state())
+    alive = np.ones(B, bool)
+    ok = np.zeros(B, bool)
+    ret = np.zeros(B)
+    length = np.zeros(B, np.int64)
+    while alive.any():
+        r = sim.step(expert.act(obs, sim))
+        ret += np.where(alive, r.reward.mean(axis=1), 0.0)
+        length += alive
+        ok |= alive & success(sim, r)
+        alive &= ~(r.terminated | r.truncated)
+        obs = r.obs
+    return ok, ret, length
