@@ -1,0 +1,283 @@
+"""Training datasets D^N_sigma and the held-out evaluation sets, with their profiles.
+
+Cardinalities follow the paper's Appendix "Dataset Cardinality and Evaluation" (starred entries of
+its sample-complexity table; ``paper-high`` the double-starred ones). Evaluation sets are the
+paper's three 50-episode sets: biased-optimal (sigma = 0.5), random (sigma = 0.9) and adversarial
+(the paper's start states, expert actions; in navigation half of the agents drive north-east).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icwm_mj.collect.mixture import Behaviour, FixedActionOverride, SigmaMixture
+from icwm_mj.collect.rollout import StartHook, rollout
+from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, read_manifest, save_dataset
+from icwm_mj.envs.core import Sim
+from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
+from icwm_mj.experts.base import Expert
+from icwm_mj.scenes.layout import Layout
+
+SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.99)
+"""The paper's training strengths, plus sigma = 0 (pure expert) for FOCUS and BC-WM."""
+
+EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
+KINDS = ("train",) + tuple(EVAL_SIGMA)
+NORTH_EAST = (1 / math.sqrt(2), 1 / math.sqrt(2))
+
+# (env, n_agents, obs) -> transitions; obs None = every observation mode
+PAPER_CARDINALITY: dict[tuple[str, int, str | None], int] = {
+    ("give_way", 2, None): 30_030,
+    ("two_door", 2, None): 84_000,
+    ("navigation", 2, "full"): 315_700,
+    ("navigation", 2, "partial"): 285_285,
+    ("navigation", 3, None): 35_376,
+    ("navigation", 4, None): 74_496,
+}
+PAPER_HIGH_CARDINALITY: dict[tuple[str, int, str | None], int] = {
+    ("give_way", 2, None): 119_886,
+    ("two_door", 2, None): 2_021_250,
+}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A named size preset.
+
+    Attributes:
+        name: ``smoke``, ``paper`` or ``paper-high``.
+        cardinality: (env, n_agents, obs) -> transitions table (``None`` obs matches every mode);
+            empty means ``transitions`` for every env.
+        transitions: training transitions where ``cardinality`` is empty.
+        eval_episodes: episodes per evaluation set.
+        eval_max_steps: cut evaluation episodes at this many steps (None: the env's 500).
+        probe_per_cell: grid-probe transitions per cell (None: paper's 200 two_door, 100 otherwise).
+        probe_coarsen: multiply the env's probe grid resolution by this (smoke: coarser grids).
+        batch: worlds stepped together.
+    """
+
+    name: str
+    cardinality: dict[tuple[str, int, str | None], int] = dataclasses.field(default_factory=dict)
+    transitions: int = 0
+    eval_episodes: int = 50
+    eval_max_steps: int | None = None
+    probe_per_cell: int | None = None
+    probe_coarsen: float = 1.0
+    batch: int = 64
+
+    def train_transitions(self, env: str, n_agents: int, obs: str) -> int:
+        if not self.cardinality:
+            return self.transitions
+        for key in ((env, n_agents, obs), (env, n_agents, None)):
+            if key in self.cardinality:
+                return self.cardinality[key]
+        raise ValueError(f"profile {self.name!r} has no cardinality for env={env!r}, n_agents={n_agents}, "
+                         f"obs={obs!r} (has {sorted(self.cardinality)})")
+
+
+PROFILES: dict[str, Profile] = {
+    "smoke": Profile("smoke", transitions=2_000, eval_episodes=4, eval_max_steps=100, probe_per_cell=4,
+                     probe_coarsen=2.0, batch=32),
+    "paper": Profile("paper", cardinality=PAPER_CARDINALITY),
+    "paper-high": Profile("paper-high", cardinality=PAPER_HIGH_CARDINALITY),
+}
+
+
+@dataclass(frozen=True)
+class CollectSpec:
+    """Everything that determines one dataset file (written into its manifest as ``config``).
+
+    Attributes:
+        env: env name.
+        kind: ``train`` or an evaluation set (``biased_optimal``, ``random``, ``adversarial``).
+        obs: observation mode.
+        n_agents: agent count (None: the env's default).
+        sigma: interventional strength of the mixture.
+        transitions: target transitions (train); exactly one of transitions / episodes.
+        episodes: episode count (evaluation sets).
+        max_steps: cut episodes at this many transitions (None: the env's limit).
+        seed: base seed; the env's and the mixture's seeds are derived from it and the rest of the spec.
+        batch: worlds stepped together (part of the data's identity: B changes the episodes).
+    """
+
+    env: str
+    kind: str = "train"
+    obs: str = "full"
+    n_agents: int | None = None
+    sigma: float = 0.0
+    transitions: int | None = None
+    episodes: int | None = None
+    max_steps: int | None = None
+    seed: int = 0
+    batch: int = 64
+
+    def __post_init__(self) -> None:
+        if self.env not in ENVS:
+            raise ValueError(f"env {self.env!r}: unknown (known: {', '.join(sorted(ENVS))})")
+        if self.kind not in KINDS:
+            raise ValueError(f"kind {self.kind!r}: must be one of {KINDS}")
+        if self.obs not in ENVS[self.env].obs_modes:
+            raise ValueError(f"obs {self.obs!r}: env {self.env!r} supports {ENVS[self.env].obs_modes}")
+        if self.n_agents is not None and self.n_agents not in AGENT_COUNTS[self.env]:
+            raise ValueError(f"n_agents={self.n_agents}: env {self.env!r} supports {AGENT_COUNTS[self.env]}")
+        if isinstance(self.sigma, bool) or not isinstance(self.sigma, (int, float)) or not 0 <= self.sigma <= 1:
+            raise ValueError(f"sigma must be a number in [0, 1], got {self.sigma!r}")
+        if (self.transitions is None) == (self.episodes is None):
+            raise ValueError("give exactly one of transitions and episodes")
+        if not isinstance(self.batch, int) or self.batch < 1:
+            raise ValueError(f"batch must be a positive integer, got {self.batch!r}")
+        object.__setattr__(self, "sigma", float(self.sigma))
+
+    @property
+    def agents(self) -> int:
+        return self.n_agents if self.n_agents is not None else AGENT_COUNTS[self.env][0]
+
+    @property
+    def stem(self) -> str:
+        """File stem, e.g. ``train-sigma0.50`` or ``adversarial``."""
+        return f"train-sigma{self.sigma:.2f}" if self.kind == "train" else self.kind
+
+
+def derive_seeds(seed: int, purpose: str) -> tuple[int, int]:
+    """(env seed, policy seed) from a base seed and a purpose string, via numpy SeedSequence."""
+    key = int.from_bytes(hashlib.sha256(purpose.encode()).digest()[:8], "little")
+    env_ss, pol_ss = np.random.SeedSequence([int(seed), key]).spawn(2)
+    return int(env_ss.generate_state(1)[0]), int(pol_ss.generate_state(1)[0])
+
+
+# ---------------------------------------------------------------------- adversarial starts
+def adversarial_start(sim: Sim) -> StartHook:
+    """The paper's adversarial start state of ``sim``'s env (Appendix "Evaluation Dataset
+    Configuration"), as a hook applied to freshly reset worlds."""
+    if sim.name == "navigation":
+        return _navigation_swap
+    if sim.name == "give_way":
+        return _give_way_same_side
+    if sim.name == "two_door":
+        return _two_door_red_open
+    raise ValueError(f"no adversarial start defined for env {sim.name!r}")
+
+
+def _navigation_swap(sim: Sim, ids: np.ndarray) -> None:
+    """Agent i starts at rest on goal (i + 1) mod n: a head-on swap for 2 agents, a cyclic one for 3/4."""
+    goals = sim.goals()[ids]
+    for i in range(sim.n_agents):
+        sim.place(i, goals[:, (i + 1) % sim.n_agents], velocity=(0.0, 0.0), ids=ids)
+
+
+GIVE_WAY_OFFSET = 0.2   # each agent sits 0.2 from the side's spawn point (2 r = 0.32 < 0.4 apart)
+
+
+def _give_way_same_side(sim: Sim, ids: np.ndarray) -> None:
+    """Both agents at the same end (left or right, drawn per episode), green (agent 1) strictly
+    left of blue (agent 0), with VMAS's +-0.02 spawn noise."""
+    side = np.where(sim.rng.random(len(ids)) < 0.5, -1.0, 1.0)
+    noise = sim.rng.uniform(-0.02, 0.02, (len(ids), 2, 2))
+    centre = 2.0 * side
+    green = np.stack([centre - GIVE_WAY_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 1]
+    blue = np.stack([centre + GIVE_WAY_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 0]
+    sim.place(0, blue, velocity=(0.0, 0.0), ids=ids)
+    sim.place(1, green, velocity=(0.0, 0.0), ids=ids)
+
+
+def _two_door_red_open(sim: Sim, ids: np.ndarray) -> None:
+    """Agents spawn in the left room as usual; the red door starts open, blue closed."""
+    if not hasattr(sim, "set_door"):
+        raise NotImplementedError("two_door adversarial start needs Sim.set_door(name, open, ids)")
+    sim.set_door("red", True, ids)
+    sim.set_door("blue", False, ids)
+
+
+# ---------------------------------------------------------------------- collection
+def behaviour_for(spec: CollectSpec, expert: Expert, rng: np.random.Generator) -> Behaviour:
+    """The behaviour policy of ``spec``: the sigma-mixture, plus the north-east override for the
+    adversarial navigation set (agents 0 .. n//2 - 1)."""
+    mix = SigmaMixture(expert, spec.sigma, rng)
+    if spec.kind == "adversarial" and spec.env == "navigation":
+        return FixedActionOverride(mix, tuple(range(spec.agents // 2)), NORTH_EAST)
+    return mix
+
+
+def _manifest_config(spec: CollectSpec, expert: Expert, layout: Layout) -> dict[str, Any]:
+    return {"spec": dataclasses.asdict(spec), "expert_id": expert.id, "layout_hash": layout.hash}
+
+
+def collect(spec: CollectSpec, expert: Expert, *, layout: Layout | str | None = None,
+            progress: bool = True) -> Dataset:
+    """Collect the dataset described by ``spec`` with ``expert`` in the loop (not saved)."""
+    if expert.env != spec.env:
+        raise ValueError(f"expert {expert.id!r} is for env {expert.env!r}, spec.env is {spec.env!r}")
+    lay = resolve_layout(spec.env, layout, spec.n_agents)
+    purpose = f"{spec.env}/n{lay.n_agents}/{spec.obs}/{spec.kind}/sigma={spec.sigma!r}"
+    env_seed, policy_seed = derive_seeds(spec.seed, purpose)
+    sim = make(spec.env, layout=lay, obs=spec.obs, batch=spec.batch, seed=env_seed)
+    behaviour = behaviour_for(spec, expert, np.random.default_rng(policy_seed))
+    start = adversarial_start(sim) if spec.kind == "adversarial" else None
+    eps = rollout(sim, behaviour, transitions=spec.transitions, episodes=spec.episodes,
+                  max_steps=spec.max_steps, start=start, progress=progress,
+                  desc=f"{spec.env} {spec.obs} {spec.stem}")
+    manifest = {
+        "env": spec.env, "kind": spec.kind, "obs_mode": spec.obs, "sigma": spec.sigma,
+        "seed": spec.seed, "env_seed": env_seed, "policy_seed": policy_seed,
+        "expert_id": expert.id, "behaviour": behaviour.id, "layout_name": lay.name,
+        "layout_hash": lay.hash, "layout": lay.to_dict(), "batch": spec.batch,
+        "max_steps": spec.max_steps or sim.max_steps, "config": _manifest_config(spec, expert, lay),
+    }
+    return Dataset(states=eps.states, obs=eps.obs, actions=eps.actions, rewards=eps.rewards,
+                   terminated=eps.terminated, truncated=eps.truncated, random=eps.random,
+                   offsets=eps.offsets, schema=sim.schema, action_schema=sim.action_schema,
+                   manifest=manifest)
+
+
+def collect_to(path: str | Path, spec: CollectSpec, expert: Expert, *, layout: Layout | str | None = None,
+               progress: bool = True, overwrite: bool = False) -> Dataset:
+    """Collect ``spec`` into ``path`` (``.arrow`` + ``.json``), or reuse it if a verified file made
+    by the same spec, expert and layout is already there (resume at dataset granularity).
+
+    A file from a different config at ``path`` is an error unless ``overwrite``.
+    """
+    path = Path(path)
+    lay = resolve_layout(spec.env, layout, spec.n_agents)
+    if path.with_suffix(".json").exists():
+        try:
+            existing = read_manifest(path)
+        except DatasetFileError:
+            existing = None                    # a broken manifest: collect again
+        if existing is not None and existing.get("config") == _manifest_config(spec, expert, lay):
+            try:
+                return load_dataset(path)
+            except DatasetFileError:
+                pass                           # corrupt or truncated data file: collect again
+        elif existing is not None and not overwrite:
+            raise ValueError(f"{path}: holds a dataset of a different config ({existing.get('config')}); "
+                             f"pass overwrite=True (CLI --overwrite) to replace it")
+    ds = collect(spec, expert, layout=lay, progress=progress)
+    manifest = save_dataset(ds, path)
+    return dataclasses.replace(ds, manifest=manifest)
+
+
+def train_specs(env: str, profile: Profile | str, *, obs: str = "full", n_agents: int | None = None,
+                sigmas: tuple[float, ...] = SIGMAS, seed: int = 0) -> list[CollectSpec]:
+    """The D^N_sigma specs of ``env`` under ``profile``, one per sigma."""
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    n = n_agents if n_agents is not None else AGENT_COUNTS[env][0]
+    count = prof.train_transitions(env, n, obs)
+    return [CollectSpec(env, "train", obs, n_agents, s, transitions=count, seed=seed, batch=prof.batch)
+            for s in sigmas]
+
+
+def eval_specs(env: str, profile: Profile | str, *, obs: str = "full", n_agents: int | None = None,
+               seed: int = 0) -> list[CollectSpec]:
+    """The three held-out evaluation set specs (biased-optimal, random, adversarial)."""
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    return [CollectSpec(env, kind, obs, n_agents, sigma, episodes=prof.eval_episodes,
+                        max_steps=prof.eval_max_steps, seed=seed, batch=min(prof.batch, prof.eval_episodes))
+            for kind, sigma in EVAL_SIGMA.items()]
+
