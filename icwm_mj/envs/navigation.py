@@ -79,6 +79,17 @@ class Navigation(Sim):
                 self.qpos[b, self._qx[i]] = pts[i]
                 self.mocap[b, self._goal_mocap[i], :2] = pts[self.n_agents + i]
 
+    def intervene(self, var: str, delta: float, ids=None) -> bool:
+        """Goal offsets ``agent{i}.goal{j}.dx/dy = pos_i - goal_j``: shift goal j by -delta."""
+        head, _, rest = var.partition(".")
+        if rest.startswith("goal"):
+            j, axis = rest[4:].split(".")
+            ids = self._ids(ids)
+            self.mocap[ids, self._goal_mocap[int(j)], "xy".index(axis[1])] -= delta
+            self.sim.forward(ids)
+            return True
+        return super().intervene(var, delta, ids)
+
     def _distances(self) -> np.ndarray:
         return np.linalg.norm(self.positions() - self.goals(), axis=-1)
 

@@ -249,8 +249,10 @@ class Layout:
             free &= np.hypot(dx, dy) >= r
         return xs, ys, free
 
-    def reachable_grid(self, resolution: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Free cells connected (4-neighbour flood fill) to a spawn region; same shapes as free_grid.
+    def reachable_grid(self, resolution: float | None = None,
+                       sources: tuple[Rect, ...] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Free cells connected (4-neighbour flood fill) to ``sources`` (default: every spawn
+        region); same shapes as free_grid.
 
         With ``transition="wrap"`` room sides are portals, which connect nothing new: the fill is
         the same.
@@ -258,7 +260,7 @@ class Layout:
         xs, ys, free = self.free_grid(resolution)
         seen = np.zeros_like(free)
         queue: deque[tuple[int, int]] = deque()
-        for s in self.spawn:
+        for s in self.spawn if sources is None else sources:
             for iy, y in enumerate(ys):
                 for ix, x in enumerate(xs):
                     if free[iy, ix] and s.contains(x, y) and not seen[iy, ix]:
@@ -366,6 +368,8 @@ def validate(layout: Layout) -> None:
         raise LayoutError("spawn", "no free cell inside any spawn region")
     res = (xs[1] - xs[0]) if len(xs) > 1 else r
     for i, (gx, gy) in enumerate(layout.goals):
+        if len(layout.spawn) > 1:  # agent i must reach its own goal from its own spawn region
+            _, _, reach = layout.reachable_grid(sources=(layout.spawn[i],))
         ix, iy = int(np.argmin(abs(xs - gx))), int(np.argmin(abs(ys - gy)))
         near = reach[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2]
         if not layout.bounds.contains(gx, gy) or not near.any() or layout.wall_clearance(gx, gy) < r - res:
