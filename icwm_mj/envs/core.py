@@ -94,7 +94,10 @@ class Sim:
         self._qx = np.array([[m.jnt_qposadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
         self._vx = np.array([[m.jnt_dofadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
         self._act = np.array([[m.actuator(f"agent{i}/f{a}").id for a in "xy"] for i in range(self.n_agents)])
-        self._goal_mocap = np.array([m.body_mocapid[m.body(f"goal{i}/body").id] for i in range(self.n_agents)])
+        # goals are optional (two_door has none): goals() is then (B, 0, 2)
+        has_goals = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "goal0/body") >= 0
+        self._goal_mocap = np.array([m.body_mocapid[m.body(f"goal{i}/body").id] for i in range(self.n_agents)]
+                                    if has_goals else [], dtype=np.int64)
         self.t = np.zeros(batch, np.int64)
         self.pinned = np.zeros((batch, self.n_agents), bool)
         self.pin_pos = np.zeros((batch, self.n_agents, 2))
@@ -166,7 +169,7 @@ class Sim:
         return self.qvel[:, self._vx]
 
     def goals(self) -> np.ndarray:
-        """(B, n_agents, 2) goal positions."""
+        """(B, n_agents, 2) goal positions; (B, 0, 2) for an env without goals (two_door)."""
         return self.mocap[:, self._goal_mocap, :2]
 
     def state(self) -> np.ndarray:
@@ -207,6 +210,8 @@ class Sim:
         """Move agent ``agent``'s goal in worlds ``ids``."""
         ids = self._ids(ids)
         self._check_agent(agent)
+        if not len(self._goal_mocap):
+            raise ValueError(f"env {self.name!r} has no goals to set")
         self.mocap[ids, self._goal_mocap[agent], :2] = np.broadcast_to(np.asarray(position, float), (len(ids), 2))
         self._forward(ids)
 
@@ -223,6 +228,25 @@ class Sim:
 
     def unpin(self, agent: int, ids: Any = None) -> None:
         self.pinned[self._ids(ids), agent] = False
+
+    def intervene(self, var: str, delta: float, ids: Any = None) -> bool:
+        """Shift the physical quantity behind state variable ``var`` by ``delta`` in worlds ``ids``.
+
+        Used by the ground-truth graph. Returns False for variables with no physical counterpart
+        of their own (lidar, relative separation: functions of positions), which are left alone.
+        Handles ``agent{i}.x/.y/.vx/.vy``; envs extend it for their other variables.
+        """
+        ids = self._ids(ids)
+        agent, _, field_name = var.partition(".")
+        if agent.startswith("agent") and field_name in ("x", "y", "vx", "vy"):
+            i = int(agent[5:])
+            if field_name in ("x", "y"):
+                self.qpos[ids, self._qx[i, "xy".index(field_name)]] += delta
+            else:
+                self.qvel[ids, self._vx[i, "xy".index(field_name[1])]] += delta
+            self.sim.forward(ids)
+            return True
+        return False
 
     def get_state(self) -> SimState:
         """A snapshot of every world (restore it with :meth:`set_state`)."""
@@ -281,7 +305,7 @@ class Sim:
         bad = ~np.isfinite(u) | (np.abs(u) > 1.0 + ACTION_TOL)
         if bad.any():
             b, i, k = (int(x) for x in np.argwhere(bad)[0])
-            raise ActionError(f"actions[{b}] agent{i}.{self.action_labels[k]} = {u[b, i, k]!r}: "
+            raise ActionError(f"actions[{b}] agent{i}.{self.action_labels[k]} = {float(u[b, i, k])}: "
                               f"must be finite and in [-1, 1]")
         return np.clip(u, -1.0, 1.0)
 

@@ -8,11 +8,12 @@ from pathlib import Path
 from icwm_mj.envs.core import Sim
 from icwm_mj.envs.give_way import GiveWay
 from icwm_mj.envs.navigation import Navigation
+from icwm_mj.envs.two_door import TwoDoor
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.layout import Layout
 
-ENVS: dict[str, type[Sim]] = {"navigation": Navigation, "give_way": GiveWay}
-AGENT_COUNTS: dict[str, tuple[int, ...]] = {"navigation": (2, 3, 4), "give_way": (2,)}
+ENVS: dict[str, type[Sim]] = {"navigation": Navigation, "give_way": GiveWay, "two_door": TwoDoor}
+AGENT_COUNTS: dict[str, tuple[int, ...]] = {"navigation": (2, 3, 4), "give_way": (2,), "two_door": (2,)}
 
 
 def resolve_layout(env: str, layout: Layout | str | os.PathLike | None, n_agents: int | None) -> Layout:

@@ -1,6 +1,7 @@
 """The default layout of each env, built from the original environments' parameters.
 
-Sources: ``reference/environments.md`` §1 (VMAS navigation) and §2 (VMAS give_way corridor).
+Sources: ``reference/environments.md`` §1 (VMAS navigation), §2 (VMAS give_way corridor) and §4
+(MiniGrid RedBlueDoors, for two_door on the paper's 13 x 6 cell grid).
 Walls are boxes of thickness ``WALL`` whose inner faces sit where VMAS puts its zero-thickness
 line walls; walls touch at corners and never overlap.
 """
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from icwm_mj.scenes.layout import Layout, Rect, Wall
+from icwm_mj.scenes.layout import Door, Layout, Rect, Wall
 
 WALL = 0.05  # wall thickness (m)
 
@@ -75,7 +76,56 @@ def give_way(bay_width: float = 0.4, bay_depth: float = 0.48, bay_side: int = 1)
     )
 
 
-DEFAULTS: dict[str, Callable[..., Layout]] = {"navigation": navigation, "give_way": give_way}
+TWO_DOOR_CELL = 0.3  # two_door grid cell (m): a one-cell doorway passes an agent of radius 0.1
+
+
+def two_door(cell: float = TWO_DOOR_CELL, red_row: int = 3, blue_row: int = 2) -> Layout:
+    """Three rooms in a row on the paper's 13 x 6 cell grid (cells of ``cell`` m, origin at the
+    grid's lower-left corner).
+
+    Columns 0 and 12 and rows 0 and 5 are the outer wall; columns 4 and 8 are the inner walls.
+    Each room is 3 x 4 cells (left: columns 1-3, middle: 5-7, right: 9-11, rows 1-4). The red door
+    is the cell (4, ``red_row``) joining left and middle, the blue door (8, ``blue_row``) joining
+    middle and right; both slide along +y into the wall cell above (so rows 1-3 only). Both agents
+    (radius 0.1) spawn in the left room. Walls are whole cells, as in the grid world.
+    """
+    for name, row in (("red_row", red_row), ("blue_row", blue_row)):
+        if not 1 <= row <= 3:
+            raise ValueError(f"{name}={row}: must be in 1..3 (the door slides into the cell above)")
+    c = cell
+
+    def box(c0: float, r0: float, c1: float, r1: float) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Cells [c0, c1) x [r0, r1) as (lo, hi) in metres."""
+        return (c0 * c, r0 * c), (c1 * c, r1 * c)
+
+    def wall(name: str, *cells: float) -> Wall:
+        lo, hi = box(*cells)
+        return Wall(name=name, lo=lo, hi=hi)
+
+    walls = (
+        wall("south", 0, 0, 13, 1), wall("north", 0, 5, 13, 6),
+        wall("west", 0, 1, 1, 5), wall("east", 12, 1, 13, 5),
+        wall("red_below", 4, 1, 5, red_row), wall("red_above", 4, red_row + 1, 5, 5),
+        wall("blue_below", 8, 1, 9, blue_row), wall("blue_above", 8, blue_row + 1, 9, 5),
+    )
+    walls = tuple(w for w in walls if w.hi[1] > w.lo[1])  # a door in row 1 leaves no wall below
+    red_lo, red_hi = box(4, red_row, 5, red_row + 1)
+    blue_lo, blue_hi = box(8, blue_row, 9, blue_row + 1)
+    rooms = tuple(Rect(*box(c0, 1, c0 + 3, 5)) for c0 in (1, 5, 9))
+    r = 0.1
+    left = rooms[0]
+    return Layout(
+        env="two_door", name="default", bounds=Rect(*box(0, 0, 13, 6)),
+        n_agents=2, agent_radius=r, walls=walls,
+        doors=(Door(name="red", color="red", open_axis="y", lo=red_lo, hi=red_hi),
+               Door(name="blue", color="blue", open_axis="y", lo=blue_lo, hi=blue_hi)),
+        rooms=rooms,
+        spawn=(Rect(lo=(left.lo[0] + r, left.lo[1] + r), hi=(left.hi[0] - r, left.hi[1] - r)),),
+    )
+
+
+DEFAULTS: dict[str, Callable[..., Layout]] = {"navigation": navigation, "give_way": give_way,
+                                              "two_door": two_door}
 
 
 def default_layout(env: str, n_agents: int | None = None) -> Layout:
