@@ -1,0 +1,180 @@
+"""Grid probes for the error-density maps (paper, Appendix "World-Model Spatial Error Density").
+
+One agent is pinned on its goal; the swept agent is placed at rest at every reachable cell of
+``Layout.reachable_grid(resolution)`` and every agent takes uniform random actions (the pinned
+one's are zero: it is held). Each cell gets exactly ``per_cell`` transitions, recorded as
+``per_cell`` one-step episodes starting at the cell centre, so every transition's state lies in
+its cell and coverage is equal everywhere. One dataset per choice of pinned agent.
+
+The configuration is fixed across cells: the goals (and, with more than two agents, the start
+positions of the agents neither pinned nor swept) come from one seeded reset. Cells where the
+swept agent would overlap the pinned or another fixed agent (centre distance < 2 r) cannot be
+occupied and are left out; the manifest lists the cells used and the number left out.
+Episode ``e`` starts in cell ``cells[e // per_cell]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from icwm_mj.collect.datasets import derive_seeds
+from icwm_mj.collect.mixture import FixedActionOverride, UniformRandom
+from icwm_mj.collect.rollout import rollout
+from icwm_mj.collect.storage import Dataset, DatasetFileError, read_manifest, save_dataset, verify_file
+from icwm_mj.envs.core import Sim
+from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
+from icwm_mj.scenes.layout import Layout, Rect
+
+PAPER_PER_CELL = {"two_door": 200}
+DEFAULT_PER_CELL = 100
+RESOLUTION = {"navigation": 0.1, "give_way": 0.04}
+"""Probe grid cell size per env (m). two_door uses the cells of its 13 x 6 room grid."""
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    """One probe dataset.
+
+    Attributes:
+        env, obs, n_agents: as for :class:`~icwm_mj.collect.datasets.CollectSpec`.
+        pinned: the agent held on its goal.
+        sweep: the agent placed at every cell (None: ``(pinned + 1) % n``).
+        per_cell: transitions per cell (None: paper's 200 for two_door, 100 otherwise).
+        resolution: grid cell size (None: the env's ``RESOLUTION``).
+        seed: base seed.
+        batch: worlds stepped together.
+    """
+
+    env: str
+    pinned: int = 0
+    obs: str = "full"
+    n_agents: int | None = None
+    sweep: int | None = None
+    per_cell: int | None = None
+    resolution: float | None = None
+    seed: int = 0
+    batch: int = 256
+
+    def __post_init__(self) -> None:
+        if self.env not in ENVS:
+            raise ValueError(f"env {self.env!r}: unknown (known: {', '.join(sorted(ENVS))})")
+        n = self.n_agents if self.n_agents is not None else AGENT_COUNTS[self.env][0]
+        sweep = (self.pinned + 1) % n if self.sweep is None else self.sweep
+        if not 0 <= self.pinned < n or not 0 <= sweep < n or sweep == self.pinned:
+            raise ValueError(f"pinned={self.pinned}, sweep={self.sweep}: need two different agents in 0..{n - 1}")
+        per_cell = self.per_cell if self.per_cell is not None else PAPER_PER_CELL.get(self.env, DEFAULT_PER_CELL)
+        if not isinstance(per_cell, int) or per_cell < 1:
+            raise ValueError(f"per_cell must be a positive integer, got {self.per_cell!r}")
+        if self.resolution is not None and not self.resolution > 0:
+            raise ValueError(f"resolution must be positive, got {self.resolution!r}")
+        object.__setattr__(self, "sweep", sweep)
+        object.__setattr__(self, "per_cell", per_cell)
+
+    @property
+    def stem(self) -> str:
+        return f"probe-pin{self.pinned}"
+
+
+def probe_resolution(layout: Layout) -> float:
+    """The env's probe cell size; two_door: its room width over 13 (the paper's 13 x 6 grid)."""
+    if layout.env in RESOLUTION:
+        return RESOLUTION[layout.env]
+    (x0, _), (x1, _) = layout.bounds.lo, layout.bounds.hi
+    return (x1 - x0) / 13.0
+
+
+def _fixed_configuration(sim: Sim) -> tuple[np.ndarray, np.ndarray]:
+    """Goals (n, 2) and positions (n, 2) of world 0 after one seeded reset."""
+    sim.reset()
+    return sim.goals()[0].copy(), sim.positions()[0].copy()
+
+
+def probe_cells(layout: Layout, resolution: float, blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Cells ``(k, 2)`` as (iy, ix), their centres ``(k, 2)`` as (x, y), the grid flag array and the
+    number of reachable cells left out because an agent at ``blocked`` (m, 2) occupies them."""
+    # seed the fill from every cell that touches a spawn region (a small region, like give_way's
+    # +-0.02 box, may hold no cell centre on a coarse grid)
+    grown = tuple(Rect(lo=(r.lo[0] - resolution / 2, r.lo[1] - resolution / 2),
+                       hi=(r.hi[0] + resolution / 2, r.hi[1] + resolution / 2)) for r in layout.spawn)
+    xs, ys, reach = layout.replace(spawn=grown).reachable_grid(resolution)
+    cells = np.argwhere(reach)
+    centres = np.stack([xs[cells[:, 1]], ys[cells[:, 0]]], axis=1)
+    free = np.ones(len(cells), bool)
+    for p in blocked:
+        free &= np.hypot(*(centres - p).T) >= 2 * layout.agent_radius
+    return cells[free], centres[free], reach, int((~free).sum())
+
+
+def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progress: bool = True) -> Dataset:
+    """Collect the grid probe of ``spec`` (not saved)."""
+    lay = resolve_layout(spec.env, layout, spec.n_agents)
+    env_seed, policy_seed = derive_seeds(spec.seed, f"{spec.env}/n{lay.n_agents}/{spec.obs}/probe/{spec.pinned}-{spec.sweep}")
+    sim = make(spec.env, layout=lay, obs=spec.obs, batch=spec.batch, seed=env_seed)
+    res = spec.resolution if spec.resolution is not None else probe_resolution(lay)
+    goals, positions = _fixed_configuration(sim)
+    others = [i for i in range(sim.n_agents) if i not in (spec.pinned, spec.sweep)]
+    blocked = np.concatenate([goals[[spec.pinned]], positions[others]])
+    cells, centres, reach, left_out = probe_cells(lay, res, blocked)
+    if len(cells) == 0:
+        raise ValueError(f"{spec.env}: no reachable probe cell at resolution {res}")
+    starts = np.repeat(centres, spec.per_cell, axis=0)
+    cursor = {"next": 0}
+
+    def start(s: Sim, ids: np.ndarray) -> None:
+        at = starts[cursor["next"]:cursor["next"] + len(ids)]
+        cursor["next"] += len(ids)
+        for i in range(s.n_agents):
+            s.set_goal(i, goals[i], ids=ids)
+        for i in others:
+            s.place(i, positions[i], velocity=(0.0, 0.0), ids=ids)
+        s.pin(spec.pinned, goals[spec.pinned], ids=ids)
+        s.place(spec.sweep, at, velocity=(0.0, 0.0), ids=ids)
+
+    behaviour = FixedActionOverride(UniformRandom(np.random.default_rng(policy_seed)), (spec.pinned,),
+                                    (0.0,) * sim.action_dim)
+    eps = rollout(sim, behaviour, episodes=len(starts), max_steps=1, start=start, progress=progress,
+                  desc=f"{spec.env} {spec.obs} {spec.stem}")
+    manifest = {
+        "env": spec.env, "kind": "probe", "obs_mode": spec.obs, "sigma": 1.0, "seed": spec.seed,
+        "env_seed": env_seed, "policy_seed": policy_seed, "expert_id": None, "behaviour": behaviour.id,
+        "layout_name": lay.name, "layout_hash": lay.hash, "layout": lay.to_dict(), "batch": spec.batch,
+        "max_steps": 1, "config": {"spec": dataclasses.asdict(spec), "layout_hash": lay.hash},
+        "probe": {"pinned": spec.pinned, "sweep": spec.sweep, "per_cell": spec.per_cell, "resolution": res,
+                  "grid_shape": list(reach.shape), "cells": cells.tolist(), "centres": centres.tolist(),
+                  "left_out_cells": left_out, "goals": goals.tolist(), "fixed_positions": positions.tolist()},
+    }
+    return Dataset(states=eps.states, obs=eps.obs, actions=eps.actions, rewards=eps.rewards,
+                   terminated=eps.terminated, truncated=eps.truncated, random=eps.random,
+                   offsets=eps.offsets, schema=sim.schema, action_schema=sim.action_schema, manifest=manifest)
+
+
+def _finished(path: Path, config: dict) -> bool:
+    """A verified probe file of this config is already at ``path`` (resume)."""
+    try:
+        manifest = read_manifest(path)
+        if manifest.get("config") != config:
+            return False
+        verify_file(path, manifest)
+    except DatasetFileError:
+        return False
+    return True
+
+
+def collect_probes(env: str, out: str | Path, *, obs: str = "full", n_agents: int | None = None,
+                   per_cell: int | None = None, coarsen: float = 1.0, seed: int = 0,
+                   layout: Layout | str | None = None, progress: bool = True) -> list[Path]:
+    """Both (or n) probe datasets of ``env``, one per pinned agent, saved under ``out``."""
+    lay = resolve_layout(env, layout, n_agents)
+    res = probe_resolution(lay) * coarsen
+    paths = []
+    for pinned in range(lay.n_agents):
+        spec = ProbeSpec(env, pinned, obs, n_agents, per_cell=per_cell, resolution=res, seed=seed)
+        path = Path(out) / f"{spec.stem}.arrow"
+        if not _finished(path, {"spec": dataclasses.asdict(spec), "layout_hash": lay.hash}):
+            save_dataset(collect_probe(spec, layout=lay, progress=progress), path)
+        paths.append(path)
+    return paths
