@@ -5,7 +5,7 @@ Success (an episode succeeds if the condition holds at any step before it ends):
   same step, before the 500-step truncation.
 - give_way: both agents within 0.08 of their goals at the same step (the env's +0.01 condition;
   give_way never terminates, so episodes run the full 500 steps).
-- two_door: the env's success flag (red door opened first, then blue).
+- two_door: the env's outcome flag ``sim.outcome == 1`` (blue opened while red was open).
 
 The return of an episode is the sum over its steps of the agents' mean reward; its length is the
 number of steps until termination or truncation.
@@ -33,7 +33,7 @@ def _give_way(sim: Sim, r: StepResult) -> np.ndarray:
 
 
 def _two_door(sim: Sim, r: StepResult) -> np.ndarray:
-    return np.asarray(r.info["success"], bool)
+    return np.asarray(sim.outcome == 1)
 
 
 SUCCESS: dict[str, Callable[[Sim, StepResult], np.ndarray]] = {

@@ -10,6 +10,11 @@ every observation mode. Every rule is deterministic and vectorised over the B wo
 - give_way: a yield rule on VMAS velocity-controller semantics (``u = v_des / 0.5``): agent 1
   backs into the bay, agent 0 waits short of it until the bay is occupied, passes, then agent 1
   leaves the bay for its goal.
+- two_door: agent 0 drives (unicycle: forward force, yaw torque) to the cell in front of the
+  red door, faces it and interacts; once red is open it drives through the doorway to the front
+  of the blue door, faces it and interacts. Agent 1 parks in the left room's corner farthest from
+  the red door and never interacts (two interacting agents could close red again). Both steer
+  around each other.
 """
 
 from __future__ import annotations
@@ -130,4 +135,92 @@ class GiveWayScripted:
         return v_des / GW_V_MAX
 
 
-SCRIPTED: dict[str, type] = {"navigation": NavigationScripted, "give_way": GiveWayScripted}
+def _wrap_angle(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class TwoDoorScripted:
+    """Red then blue, by agent 0; agent 1 parks out of the way.
+
+    Attributes:
+        stand_off: distance of the interaction point from the door's face (centre to face, m).
+        arrive: distance to a waypoint at which the agent stops and turns to the door (m).
+        face_tol: heading error below which the agent interacts (rad).
+        avoid_radius: centre distance below which the agents steer apart (m).
+    """
+
+    stand_off: float = 0.15
+    arrive: float = 0.03
+    face_tol: float = 0.2
+    avoid_radius: float = 0.35
+    env: str = "two_door"
+
+    @property
+    def id(self) -> str:
+        return "scripted/two_door"
+
+    def _front(self, lo: np.ndarray, hi: np.ndarray, side: float) -> tuple[np.ndarray, float]:
+        """The interaction point in front of a door (x-facing doorway) from side -1 (west) or +1."""
+        cy = 0.5 * (lo[1] + hi[1])
+        x = lo[0] - self.stand_off if side < 0 else hi[0] + self.stand_off
+        return np.array([x, cy]), (0.0 if side < 0 else np.pi)
+
+    def act(self, obs: np.ndarray, sim: Sim) -> np.ndarray:
+        """Actions (B, 2, 3) = (forward, turn, interact) from the true state of ``sim``."""
+        from icwm_mj.envs.two_door import DRAG as TD_DRAG, DT, FORCE, TORQUE
+        B = sim.B
+        pos, vel, yaw = sim.positions(), sim.velocities(), sim.headings()
+        omega = sim.qvel[:, sim._yv]
+        red_lo, red_hi = np.asarray(sim.doors[0].lo), np.asarray(sim.doors[0].hi)
+        blue_lo, blue_hi = np.asarray(sim.doors[1].lo), np.asarray(sim.doors[1].hi)
+        red_front, red_yaw = self._front(red_lo, red_hi, -1.0)
+        blue_front, blue_yaw = self._front(blue_lo, blue_hi, -1.0)
+        red_open = sim.door_open[:, 0]
+        # agent 0: red front -> through the red doorway -> blue front
+        through = np.array([red_hi[0] + 2 * sim.layout.agent_radius, 0.5 * (red_lo[1] + red_hi[1])])
+        x0 = pos[:, 0, 0]
+        beyond = x0 > red_hi[0] + 0.05
+        w0 = np.where(~red_open[:, None], red_front, np.where(beyond[:, None], blue_front, through))
+        face0 = np.where(~red_open, red_yaw, np.where(beyond, blue_yaw, np.nan))
+        # agent 1: the left-room corner farthest from the red door
+        left = sim.layout.rooms[0]
+        r = sim.layout.agent_radius + 0.05
+        corners = np.array([[left.lo[0] + r, left.lo[1] + r], [left.lo[0] + r, left.hi[1] - r]])
+        park = corners[np.argmax(np.linalg.norm(corners - red_front, axis=1))]
+        w1 = np.broadcast_to(park, (B, 2))
+        way = np.stack([w0, w1], axis=1)                                       # (B, 2, 2)
+        face = np.stack([face0, np.full(B, np.nan)], axis=1)                   # (B, 2)
+        to = way - pos
+        dist = np.linalg.norm(to, axis=-1)
+        # steer apart: add a push away from the other agent (agent 1 yields more)
+        rel = pos - pos[:, ::-1]
+        d = np.linalg.norm(rel, axis=-1, keepdims=True)
+        push = np.clip((self.avoid_radius - d) / self.avoid_radius, 0.0, 1.0) * rel / np.maximum(d, 1e-9)
+        push = push * np.array([0.3, 1.0])[None, :, None]
+        v_des = _clip_norm(2.0 * to, 0.4) + 0.4 * push
+        arrived = dist < self.arrive
+        want_yaw = np.where(arrived & ~np.isnan(face), np.nan_to_num(face),
+                            np.arctan2(v_des[..., 1], v_des[..., 0]))
+        err = _wrap_angle(want_yaw - yaw)
+        settle = arrived & np.isnan(face)                                      # parked: hold heading
+        err = np.where(settle, 0.0, err)
+        keep = 1.0 - TD_DRAG
+        inertia = sim.model.body_inertia[sim.model.jnt_bodyid[sim.model.joint("agent0/yaw").id], 2]
+        w_gain = TORQUE / inertia * DT                                         # yaw rate per unit turn per step
+        omega_des = np.clip(4.0 * err, -3.0, 3.0)
+        turn = np.clip((omega_des - keep * omega) / w_gain, -1.0, 1.0)
+        head = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        speed = np.linalg.norm(v_des, axis=-1) * np.clip(np.cos(err), 0.0, 1.0) ** 2
+        speed = np.where(arrived, 0.0, speed)
+        v_fwd = (vel * head).sum(-1)
+        forward = np.clip((speed - keep * v_fwd) / (FORCE * DT), -1.0, 1.0)
+        at_door = arrived[:, 0] & ~np.isnan(face0) & (np.abs(err[:, 0]) < self.face_tol)
+        speed_ok = np.linalg.norm(vel[:, 0], axis=-1) < 0.05
+        interact = np.full((B, 2), -1.0)
+        interact[:, 0] = np.where(at_door & speed_ok, 1.0, -1.0)
+        return np.stack([forward, turn, interact], axis=-1)
+
+
+SCRIPTED: dict[str, type] = {"navigation": NavigationScripted, "give_way": GiveWayScripted,
+                             "two_door": TwoDoorScripted}

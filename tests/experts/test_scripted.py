@@ -44,3 +44,25 @@ def test_scripted_is_deterministic_and_in_range():
         a, b = e.act(sim.observations(sim.state()), sim), e.act(sim.observations(sim.state()), sim)
         assert a.shape == (16, sim.n_agents, 2) and np.array_equal(a, b)
         assert np.abs(a).max() <= 1.0
+
+
+@pytest.mark.parametrize("obs", ["full", "partial"])
+def test_two_door_red_then_blue(obs):
+    score = evaluate_expert(load_expert("two_door", obs=obs, kind="scripted"), "two_door", obs=obs,
+                            episodes=12, seed=4)
+    assert score.success_rate == 1.0
+    assert score.mean_length < 200           # 100 seeded episodes: 97.5 steps
+    assert score.mean_return > 0.6           # reward 1 - 0.9 t / 500 at success
+
+
+def test_two_door_opens_red_before_blue():
+    sim = make("two_door", batch=8, seed=9)
+    expert = load_expert("two_door", kind="scripted")
+    obs, red_first = sim.observations(sim.state()), np.zeros(8, bool)
+    for _ in range(300):
+        r = sim.step(expert.act(obs, sim))
+        obs = r.obs
+        red_first |= sim.door_open[:, 0] & ~sim.door_open[:, 1]
+        if r.terminated.all():
+            break
+    assert red_first.all() and (sim.outcome == 1).all()
