@@ -15,8 +15,12 @@ Files in ``--out`` (default ``assets/experts/<tag>``): ``policy.pt``, ``manifest
 ``--frames`` in total), ``log.csv``, ``reward.png``. All are written atomically.
 
 Rewards: the env's own reward is what is logged and evaluated. Training adds potential-based
-shaping ``gamma * phi(s') - phi(s)`` only for envs listed in ``SHAPING`` (none yet for navigation
-and give_way, whose rewards are already dense potential differences).
+shaping ``F = gamma * phi(s') - phi(s)`` (to every agent) only for envs listed in ``SHAPING``:
+two_door, whose own reward is sparse, gets ``phi = red_open + 1 - d / 3``, with ``d`` the
+distance of the nearer agent to the interaction point of the next door (red while red is closed,
+then blue), so phi is in [0, 2]. phi of a terminal state is not zeroed (the shaped return then
+favours ending in high-potential states, i.e. success). navigation and give_way rewards are
+already dense goal-distance differences and are used unshaped.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from icwm_mj.envs import make, torchrl_env
+from icwm_mj.envs import make
 from icwm_mj.experts import checkpoint_dir, checkpoint_tag
 from icwm_mj.experts.mappo import (PAPER, Dims, MappoConfig, MappoExpert, build_actor, build_critic,
                                    policy_bytes)
@@ -50,23 +54,66 @@ CSV_FIELDS = ("iteration", "frames", "seconds", "train_return", "train_episodes"
               "loss_critic", "loss_entropy", "eval_success", "eval_return", "eval_length")
 
 
+def _two_door_potential(sim) -> np.ndarray:
+    """(B,) phi = red_open + 1 - d / 3 (see the module docstring)."""
+    red_open = sim.door_open[:, 0].astype(float)
+    fronts = []
+    for door in sim.doors:
+        lo, hi = np.asarray(door.lo), np.asarray(door.hi)
+        fronts.append(np.array([lo[0] - 0.15, 0.5 * (lo[1] + hi[1])]))
+    target = np.where(red_open[:, None] > 0, fronts[1], fronts[0])                    # (B, 2)
+    d = np.linalg.norm(sim.positions() - target[:, None, :], axis=-1).min(axis=1)
+    return red_open + 1.0 - np.minimum(d, 3.0) / 3.0
+
+
+SHAPING = {"two_door": _two_door_potential}
+
+
+def _training_env(env: str, n_agents: int | None, obs: str, batch: int, seed: int, gamma: float):
+    """The torchrl env used for training: records episode returns of the env's own reward
+    (mean over agents) and adds the potential-based shaping of ``SHAPING[env]`` if any."""
+    from icwm_mj.envs.torchrl import SimTorchRLEnv
+
+    class TrainingEnv(SimTorchRLEnv):
+        def __init__(self, sim):
+            super().__init__(sim)
+            self.potential = SHAPING.get(env)
+            self.phi = self.potential(sim) if self.potential else None
+            self.running = np.zeros(sim.B)
+            self.finished: list[float] = []
+
+        def _reset(self, tensordict=None, **kwargs):
+            out = super()._reset(tensordict, **kwargs)
+            if self.potential is not None:
+                self.phi = self.potential(self.sim)
+            return out
+
+        def _step(self, tensordict):
+            out = super()._step(tensordict)
+            reward = out["agents"]["reward"]
+            self.running += reward.mean(dim=(1, 2)).numpy()
+            done = out["done"].squeeze(-1).numpy()
+            self.finished += self.running[done].tolist()
+            self.running[done] = 0.0
+            if self.potential is not None:
+                phi = self.potential(self.sim)
+                shaped = torch.as_tensor(gamma * phi - self.phi, dtype=torch.float32)
+                out["agents"]["reward"] = reward + shaped[:, None, None]
+                self.phi = phi
+            return out
+
+        def pop_returns(self) -> list[float]:
+            out, self.finished = self.finished, []
+            return out
+
+    return TrainingEnv(make(env, n_agents=n_agents, obs=obs, batch=batch, seed=seed))
+
+
 def _expand_done(td) -> None:
     """Shared (B, T, 1) done/terminated -> per-agent (B, T, n, 1), as GAE needs (stack.md §3)."""
     shape = td.get_item_shape(("next", "agents", "reward"))
     for k in ("done", "terminated"):
         td.set(("next", "agents", k), td.get(("next", k)).unsqueeze(-1).expand(shape))
-
-
-def _episode_returns(td, running: np.ndarray) -> tuple[list[float], np.ndarray]:
-    """Returns of episodes that ended in this batch (mean-agent env reward), carrying ``running``."""
-    r = td.get(("next", "agents", "reward")).mean(dim=(-2, -1)).numpy()       # (B, T)
-    done = td.get(("next", "done")).squeeze(-1).numpy()                       # (B, T)
-    out: list[float] = []
-    for t in range(r.shape[1]):
-        running = running + r[:, t]
-        out += running[done[:, t]].tolist()
-        running = np.where(done[:, t], 0.0, running)
-    return out, running
 
 
 def _plot(rows: list[dict], path: Path, title: str) -> None:
@@ -123,7 +170,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
 
     iteration = 0 if resume is None else resume["iteration"]
     done_frames = 0 if resume is None else resume["frames"]
-    base = torchrl_env(env, n_agents=n_agents, obs=obs, batch=cfg.worlds, seed=seed + 7919 * iteration)
+    base = _training_env(env, n_agents, obs, cfg.worlds, seed + 7919 * iteration, cfg.gamma)
     sim = base.sim
     dims = Dims(sim.n_agents, sim.obs_dim, sim.action_dim)
     actor, critic = build_actor(cfg, dims), build_critic(cfg, dims)
@@ -147,7 +194,6 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     remaining = max(0, frames - done_frames)
     buffer = ReplayBuffer(storage=LazyTensorStorage(per_batch), sampler=SamplerWithoutReplacement(),
                           batch_size=cfg.minibatch)
-    running = np.zeros(cfg.worlds)
     bar = tqdm(total=frames, initial=done_frames, unit="fr", disable=not progress, desc=tag, dynamic_ncols=True)
     t0 = time.time() - elapsed
 
@@ -183,7 +229,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
             collector.update_policy_weights_()
             iteration += 1
             done_frames += per_batch
-            rets, running = _episode_returns(td, running)
+            rets = base.pop_returns()
             m = np.mean(terms, axis=0)
             row = {"iteration": iteration, "frames": done_frames, "seconds": round(time.time() - t0, 2),
                    "train_return": round(float(np.mean(rets)), 5) if rets else "", "train_episodes": len(rets),

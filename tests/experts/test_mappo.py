@@ -70,3 +70,22 @@ def test_resume_refuses_other_env(run):
     out, _ = run
     with pytest.raises(SystemExit):
         train_main(["--env", "navigation", "--agents", "3", "--frames", "1200", "--out", str(out), "--no-progress"])
+
+
+def test_two_door_shaping_is_potential_based():
+    from icwm_mj.experts.train import SHAPING, _training_env
+    env = _training_env("two_door", None, "full", 4, 0, 0.9)
+    sim, phi = env.sim, SHAPING["two_door"]
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        before = phi(sim)
+        td["agents", "action"] = torch.rand((4, 2, 3), generator=gen) * 2 - 1
+        td = env.step(td)
+        shaped = td["next", "agents", "reward"][..., 0].numpy()
+        raw = sim._reward()                                     # two_door's reward is a function of the step's event
+        np.testing.assert_allclose(shaped, raw + (0.9 * phi(sim) - before)[:, None], atol=1e-6)
+        assert ((0.0 <= phi(sim)) & (phi(sim) <= 2.0)).all()
+        td = td["next"]
+    sim.set_door("red", True)                                   # red open: phi jumps by one, target moves to blue
+    assert (phi(sim) > 1.0).all()
