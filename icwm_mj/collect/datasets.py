@@ -188,11 +188,10 @@ def _give_way_same_side(sim: Sim, ids: np.ndarray) -> None:
 
 
 def _two_door_red_open(sim: Sim, ids: np.ndarray) -> None:
-    """Agents spawn in the left room as usual; the red door starts open, blue closed."""
-    if not hasattr(sim, "set_door"):
-        raise NotImplementedError("two_door adversarial start needs Sim.set_door(name, open, ids)")
-    sim.set_door("red", True, ids)
-    sim.set_door("blue", False, ids)
+    """Agents spawn at random in the left room as usual; the red door starts open, blue closed."""
+    red, blue = sim.door_names            # TwoDoor orders its doors (red, blue) by colour
+    sim.set_door(red, True, ids)
+    sim.set_door(blue, False, ids)
 
 
 # ---------------------------------------------------------------------- collection

@@ -1,6 +1,6 @@
 """Grid probes for the error-density maps (paper, Appendix "World-Model Spatial Error Density").
 
-One agent is pinned on its goal; the swept agent is placed at rest at every reachable cell of
+One agent is pinned on its goal (two_door: in front of the goal door, the blue one); the swept agent is placed at rest at every reachable cell of
 ``Layout.reachable_grid(resolution)`` and every agent takes uniform random actions (the pinned
 one's are zero: it is held). Each cell gets exactly ``per_cell`` transitions, recorded as
 ``per_cell`` one-step episodes starting at the cell centre, so every transition's state lies in
@@ -9,7 +9,7 @@ its cell and coverage is equal everywhere. One dataset per choice of pinned agen
 The configuration is fixed across cells: the goals (and, with more than two agents, the start
 positions of the agents neither pinned nor swept) come from one seeded reset. Cells where the
 swept agent would overlap the pinned or another fixed agent (centre distance < 2 r) cannot be
-occupied and are left out; the manifest lists the cells used and the number left out.
+occupied and are left out, as are cells inside a door closed at the start (two_door); the manifest lists the cells used and the number left out.
 Episode ``e`` starts in cell ``cells[e // per_cell]``.
 """
 
@@ -88,9 +88,34 @@ def probe_resolution(layout: Layout) -> float:
 
 
 def _fixed_configuration(sim: Sim) -> tuple[np.ndarray, np.ndarray]:
-    """Goals (n, 2) and positions (n, 2) of world 0 after one seeded reset."""
+    """Goals (n, 2) ((0, 2) for two_door) and positions (n, 2) of world 0 after one seeded reset."""
     sim.reset()
     return sim.goals()[0].copy(), sim.positions()[0].copy()
+
+
+def pin_position(sim: Sim, agent: int, goals: np.ndarray) -> np.ndarray:
+    """Where the pinned agent is held: on its goal; in two_door (no goals) in the cell in front
+    of the goal (blue) door on the middle-room side."""
+    if len(goals):
+        return goals[agent]
+    blue = sim.doors[1]
+    cx, cy = blue.center
+    if blue.open_axis == "y":        # a door in a vertical wall: the middle room lies to its west
+        return np.array([blue.lo[0] - (blue.hi[0] - blue.lo[0]) / 2, cy])
+    return np.array([cx, blue.lo[1] - (blue.hi[1] - blue.lo[1]) / 2])
+
+
+def _closed_door_cells(sim: Sim, centres: np.ndarray) -> np.ndarray:
+    """(k,) bool: an agent at the centre would overlap a door that is closed at the start."""
+    hit = np.zeros(len(centres), bool)
+    r = sim.layout.agent_radius
+    for d, is_open in zip(getattr(sim, "doors", ()), sim.door_open[0] if hasattr(sim, "door_open") else ()):
+        if is_open:
+            continue
+        dx = np.maximum(np.maximum(d.lo[0] - centres[:, 0], centres[:, 0] - d.hi[0]), 0.0)
+        dy = np.maximum(np.maximum(d.lo[1] - centres[:, 1], centres[:, 1] - d.hi[1]), 0.0)
+        hit |= np.hypot(dx, dy) < r
+    return hit
 
 
 def probe_cells(layout: Layout, resolution: float, blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -117,8 +142,11 @@ def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progre
     res = spec.resolution if spec.resolution is not None else probe_resolution(lay)
     goals, positions = _fixed_configuration(sim)
     others = [i for i in range(sim.n_agents) if i not in (spec.pinned, spec.sweep)]
-    blocked = np.concatenate([goals[[spec.pinned]], positions[others]])
+    held = pin_position(sim, spec.pinned, goals)
+    blocked = np.concatenate([held[None], positions[others]])
     cells, centres, reach, left_out = probe_cells(lay, res, blocked)
+    in_door = _closed_door_cells(sim, centres)
+    cells, centres, left_out = cells[~in_door], centres[~in_door], left_out + int(in_door.sum())
     if len(cells) == 0:
         raise ValueError(f"{spec.env}: no reachable probe cell at resolution {res}")
     starts = np.repeat(centres, spec.per_cell, axis=0)
@@ -127,11 +155,11 @@ def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progre
     def start(s: Sim, ids: np.ndarray) -> None:
         at = starts[cursor["next"]:cursor["next"] + len(ids)]
         cursor["next"] += len(ids)
-        for i in range(s.n_agents):
+        for i in range(len(goals)):
             s.set_goal(i, goals[i], ids=ids)
         for i in others:
             s.place(i, positions[i], velocity=(0.0, 0.0), ids=ids)
-        s.pin(spec.pinned, goals[spec.pinned], ids=ids)
+        s.pin(spec.pinned, held, ids=ids)
         s.place(spec.sweep, at, velocity=(0.0, 0.0), ids=ids)
 
     behaviour = FixedActionOverride(UniformRandom(np.random.default_rng(policy_seed)), (spec.pinned,),
@@ -145,7 +173,7 @@ def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progre
         "max_steps": 1, "config": {"spec": dataclasses.asdict(spec), "layout_hash": lay.hash},
         "probe": {"pinned": spec.pinned, "sweep": spec.sweep, "per_cell": spec.per_cell, "resolution": res,
                   "grid_shape": list(reach.shape), "cells": cells.tolist(), "centres": centres.tolist(),
-                  "left_out_cells": left_out, "goals": goals.tolist(), "fixed_positions": positions.tolist()},
+                  "left_out_cells": left_out, "goals": goals.tolist(), "pin_position": held.tolist(), "fixed_positions": positions.tolist()},
     }
     return Dataset(states=eps.states, obs=eps.obs, actions=eps.actions, rewards=eps.rewards,
                    terminated=eps.terminated, truncated=eps.truncated, random=eps.random,
