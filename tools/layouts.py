@@ -1,0 +1,90 @@
+"""Layout-shift generator: write a layout's spec (TOML), its MJCF scene and a PNG top view.
+
+    python -m tools.layouts --list
+    python -m tools.layouts --env two_door --shift rotated [--shift mirror ...] [--out DIR]
+    python -m tools.layouts --env give_way                       # the default layout
+    python -m tools.layouts --spec my_layout.toml [--shift NAME ...] [--out DIR]
+
+Every written layout is loaded into its simulator (``icwm_mj.envs.make(env, layout=...)``) and
+stepped once before anything is written, so what lands on disk is known to load. Next to the
+three files goes ``{stem}.json``, a manifest with each file's sha256 and the layout hash.
+A malformed spec exits with status 2 and a message naming the offending field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from icwm_mj.envs.registry import ENVS, make
+from icwm_mj.io import atomic_write_text, sha256_file
+from icwm_mj.scenes.builder import export_mjcf
+from icwm_mj.scenes.defaults import default_layout
+from icwm_mj.scenes.layout import Layout, LayoutError
+from icwm_mj.scenes.shifts import SHIFTS, apply_shifts
+from icwm_mj.viz.layout import save_layout
+
+DEFAULT_OUT = Path("out/layouts")
+
+
+def build(layout: Layout, out: Path) -> dict[str, Path]:
+    """Check ``layout`` loads and steps in its env, then write TOML, MJCF, PNG and manifest."""
+    if layout.env not in ENVS:
+        raise LayoutError("env", f"unknown env {layout.env!r} (known: {', '.join(sorted(ENVS))})")
+    sim = make(layout.env, layout=layout, seed=0)
+    sim.step(np.zeros((1, sim.n_agents, sim.action_dim)))
+    stem = f"{layout.env}_{layout.name.replace('+', '_')}"
+    files = {
+        "spec": layout.save(out / f"{stem}.toml"),
+        "mjcf": export_mjcf(layout, ENVS[layout.env].physics(), out / f"{stem}.xml"),
+        "png": save_layout(layout, out / f"{stem}.png"),
+    }
+    manifest = {"schema_version": 1, "env": layout.env, "name": layout.name, "layout_hash": layout.hash,
+                "files": {k: {"path": p.name, "sha256": sha256_file(p)} for k, p in files.items()}}
+    files["manifest"] = atomic_write_text(out / f"{stem}.json", json.dumps(manifest, indent=2) + "\n")
+    return files
+
+
+def listing() -> str:
+    lines = []
+    for env in ENVS:
+        shifts = SHIFTS.get(env, {})
+        lines.append(f"{env}: " + (", ".join(shifts) if shifts else "(no shifts)"))
+        lines += [f"  {s.name:12s} {s.description}" for s in shifts.values()]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tools.layouts", description=__doc__.splitlines()[0])
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--env", choices=sorted(ENVS), help="start from this env's default layout")
+    src.add_argument("--spec", type=Path, help="start from a layout TOML file")
+    p.add_argument("--shift", action="append", default=[], metavar="NAME",
+                   help="apply a shift (repeatable, applied in order)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--list", action="store_true", help="name every env and its shifts")
+    args = p.parse_args(argv)
+    if args.list:
+        print(listing())
+        return 0
+    if args.env is None and args.spec is None:
+        p.error("give --env ENV or --spec FILE.toml (or --list)")
+    try:
+        layout = Layout.load(args.spec) if args.spec else default_layout(args.env)
+        layout = apply_shifts(layout, args.shift)
+        files = build(layout, args.out)
+    except (LayoutError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for kind, path in files.items():
+        print(f"{kind:8s} {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
