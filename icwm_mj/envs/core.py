@@ -161,12 +161,19 @@ class Sim:
         return int(self.observations(self.state()).shape[-1])
 
     def positions(self) -> np.ndarray:
-        """(B, n_agents, 2) agent centres."""
-        return self.qpos[:, self._qx]
+        """(B, n_agents, 2) agent centres (a copy)."""
+        return self._gather(self.qpos, self._qx)
 
     def velocities(self) -> np.ndarray:
-        """(B, n_agents, 2) agent velocities."""
-        return self.qvel[:, self._vx]
+        """(B, n_agents, 2) agent velocities (a copy)."""
+        return self._gather(self.qvel, self._vx)
+
+    @staticmethod
+    def _gather(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        flat = cols.ravel()
+        if (np.diff(flat) == 1).all():  # contiguous joints: a slice copy beats fancy indexing
+            return rows[:, flat[0]:flat[-1] + 1].reshape(rows.shape[0], *cols.shape).copy()
+        return rows[:, cols]
 
     def goals(self) -> np.ndarray:
         """(B, n_agents, 2) goal positions; (B, 0, 2) for an env without goals (two_door)."""

@@ -116,7 +116,8 @@ class Navigation(Sim):
         return state
 
     def observations(self, state: np.ndarray) -> np.ndarray:
-        return mask_missing(state.reshape(self.B, self.n_agents, self._block))
+        obs = state.reshape(self.B, self.n_agents, self._block)
+        return mask_missing(obs) if self.obs_mode == "partial" else obs.copy()
 
     def _reward(self) -> np.ndarray:
         dist = self._distances()
@@ -129,4 +130,4 @@ class Navigation(Sim):
         return shaping + final + COLLISION_PENALTY * hits.sum(axis=2)
 
     def _terminated(self) -> np.ndarray:
-        return (self._distances() < DONE_RADIUS).all(axis=1)
+        return (self.prev_dist < DONE_RADIUS).all(axis=1)     # _reward has just set the distances

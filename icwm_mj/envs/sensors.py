@@ -29,14 +29,13 @@ def lidar(positions: np.ndarray, radius: float, directions: np.ndarray, max_rang
         (B, n_agents, n_rays) distances.
     """
     B, n, _ = positions.shape
-    rel = positions[:, :, None, :] - positions[:, None, :, :]            # (B, i, j, 2): p_i - p_j
-    b = np.einsum("bijc,kc->bijk", rel, directions)                        # d . (p_i - p_j)
-    c = (rel ** 2).sum(-1)[..., None] - radius ** 2                        # |p_i - p_j|^2 - r^2
+    src, dst = np.nonzero(~np.eye(n, dtype=bool))                        # pairs i != j, grouped by i
+    rel = positions[:, src] - positions[:, dst]                          # (B, pairs, 2): p_i - p_j
+    b = rel[..., :1] * directions[:, 0] + rel[..., 1:] * directions[:, 1]  # (B, pairs, rays)
+    c = (rel * rel).sum(-1, keepdims=True) - radius * radius
     disc = b * b - c
     root = np.sqrt(np.maximum(disc, 0.0))
-    near, far = -b - root, -b + root
-    t = np.where(near >= 0, near, far)                                     # inside a sphere: exit point
-    hit = (disc >= 0) & (t >= 0)
-    hit &= ~np.eye(n, dtype=bool)[None, :, :, None]                        # not itself
-    dist = np.where(hit, t, np.inf).min(axis=2)
-    return np.minimum(dist, max_range)
+    t = -b - root
+    t = np.where(t >= 0, t, root - b)                                    # inside a sphere: exit point
+    t[(disc < 0) | (t < 0)] = np.inf
+    return np.minimum(t.reshape(B, n, n - 1, -1).min(axis=2), max_range)
