@@ -47,6 +47,7 @@ class Score:
     success: np.ndarray     # (K,) bool
     returns: np.ndarray     # (K,) sum over steps of the agents' mean reward
     lengths: np.ndarray     # (K,) steps until the episode ended
+    first: np.ndarray       # (K,) step count at which success first held (-1: never)
 
     @property
     def success_rate(self) -> float:
@@ -60,9 +61,15 @@ class Score:
     def mean_length(self) -> float:
         return float(self.lengths.mean())
 
+    @property
+    def mean_steps_to_success(self) -> float | None:
+        """Mean step count at which success first held, over the successful episodes."""
+        return float(self.first[self.success].mean()) if self.success.any() else None
+
     def to_dict(self) -> dict:
         return {"episodes": int(self.success.size), "success_rate": self.success_rate,
-                "mean_return": self.mean_return, "mean_length": self.mean_length}
+                "mean_return": self.mean_return, "mean_length": self.mean_length,
+                "mean_steps_to_success": self.mean_steps_to_success}
 
 
 def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, obs: str = "full",
@@ -73,7 +80,7 @@ def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, ob
         raise ValueError(f"env {env!r}: no success definition (known: {', '.join(sorted(SUCCESS))})")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[np.ndarray, ...]] = []
     done_eps = 0
     chunk = 0
     while done_eps < episodes:
@@ -82,23 +89,26 @@ def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, ob
         parts.append(_rollout(expert, sim, SUCCESS[env]))
         done_eps += B
         chunk += 1
-    s, r, n = (np.concatenate(x) for x in zip(*parts))
-    return Score(success=s, returns=r, lengths=n)
+    s, r, n, f = (np.concatenate(x) for x in zip(*parts))
+    return Score(success=s, returns=r, lengths=n, first=f)
 
 
 def _rollout(expert: Expert, sim: Sim, success: Callable[[Sim, StepResult], np.ndarray]
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             ) -> tuple[np.ndarray, ...]:
     B = sim.B
     obs = sim.observations(sim.state())
     alive = np.ones(B, bool)
     ok = np.zeros(B, bool)
     ret = np.zeros(B)
     length = np.zeros(B, np.int64)
+    first = np.full(B, -1, np.int64)
     while alive.any():
         r = sim.step(expert.act(obs, sim))
         ret += np.where(alive, r.reward.mean(axis=1), 0.0)
         length += alive
-        ok |= alive & success(sim, r)
+        hit = alive & success(sim, r)
+        first = np.where(hit & ~ok, length, first)
+        ok |= hit
         alive &= ~(r.terminated | r.truncated)
         obs = r.obs
-    return ok, ret, length
+    return ok, ret, length, first
