@@ -4,6 +4,7 @@
     python -m tools.layouts --env two_door --shift rotated [--shift mirror ...] [--out DIR]
     python -m tools.layouts --env give_way                       # the default layout
     python -m tools.layouts --spec my_layout.toml [--shift NAME ...] [--out DIR]
+    python -m tools.layouts --gallery assets/img/layouts     # README pictures: defaults + 7 shifts
 
 Every written layout is loaded into its simulator (``icwm_mj.envs.make(env, layout=...)``) and
 stepped once before anything is written, so what lands on disk is known to load. Next to the
@@ -50,6 +51,20 @@ def build(layout: Layout, out: Path) -> dict[str, Path]:
     return files
 
 
+def gallery(out: Path) -> list[Path]:
+    """PNG top views of every env's default and every shift, each with a start state (seed 0)."""
+    paths = []
+    for env in ENVS:
+        for name in ["default", *SHIFTS.get(env, {})]:
+            layout = default_layout(env)
+            if name != "default":
+                layout = apply_shifts(layout, [name])
+            sim = make(env, layout=layout, seed=0)
+            state = dict(zip(sim.schema.names, sim.true_state()[0]))
+            paths.append(save_layout(layout, out / f"{env}_{name}.png", state=state, dpi=80))
+    return paths
+
+
 def listing() -> str:
     lines = []
     for env in ENVS:
@@ -68,9 +83,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="apply a shift (repeatable, applied in order)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--list", action="store_true", help="name every env and its shifts")
+    p.add_argument("--gallery", type=Path, metavar="DIR",
+                   help="write PNGs of every default and shifted layout (with a start state) to DIR")
     args = p.parse_args(argv)
     if args.list:
         print(listing())
+        return 0
+    if args.gallery:
+        for path in gallery(args.gallery):
+            print(path)
         return 0
     if args.env is None and args.spec is None:
         p.error("give --env ENV or --spec FILE.toml (or --list)")

@@ -47,3 +47,9 @@ def test_a_user_spec_builds_and_a_malformed_one_names_the_field(tmp_path, capsys
     (tmp_path / "bad2.toml").write_text(spec.read_text().replace("n_agents = 2", "n_agents = 2.5"))
     assert main(["--spec", str(tmp_path / "bad2.toml")]) == 2
     assert "'n_agents'" in capsys.readouterr().err
+
+
+def test_gallery_writes_every_default_and_shift(tmp_path, capsys):
+    assert main(["--gallery", str(tmp_path)]) == 0
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert len(names) == 3 + 7 and "two_door_anti_causal.png" in names and "give_way_easy.png" in names
