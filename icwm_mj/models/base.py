@@ -46,6 +46,8 @@ class ModelConfig:
         hidden_per_agent: hidden units per agent in every MLP (encoder/decoder for C-VAE).
         n_hidden_layers: hidden layers of the MLPs (paper: 3).
         gate: ``"input"`` (paper) or ``"matrix"`` (one network per output, each seeing Γ[:, j]).
+        output_hidden: matrix gate only: hidden width of each per-output network (it predicts one
+            variable, so it does not scale with n_agents).
         lag: R-ICWM history length τ (the LSTM unrolls over x_{t-τ}, ..., x_t).
         lstm_hidden: R-ICWM LSTM cell size (paper: 32).
         head_layers: R-ICWM head depth (paper: 2 linear layers).
@@ -57,6 +59,7 @@ class ModelConfig:
     hidden_per_agent: int = 32
     n_hidden_layers: int = 3
     gate: str = "input"
+    output_hidden: int = 32
     lag: int = 1
     lstm_hidden: int = 32
     head_layers: int = 2
@@ -64,7 +67,7 @@ class ModelConfig:
     transition_noise: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("n_agents", "hidden_per_agent", "n_hidden_layers", "lstm_hidden", "head_layers"):
+        for name in ("n_agents", "hidden_per_agent", "n_hidden_layers", "output_hidden", "lstm_hidden", "head_layers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
         if self.lag < 0:

@@ -43,7 +43,8 @@ class MLPCore(nn.Module):
 class _MLPWorldModel(WorldModel):
     def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
-        return MLPCore(d_s + d_a, d_s, self.config.hidden, self.config.n_hidden_layers, gate, generators)
+        hidden = self.config.output_hidden if gate is not None and gate.ndim == 2 else self.config.hidden
+        return MLPCore(d_s + d_a, d_s, hidden, self.config.n_hidden_layers, gate, generators)
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.core(x)

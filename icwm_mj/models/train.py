@@ -104,7 +104,8 @@ def run_training(module: torch.nn.Module, members: int, n_train: int,
         val_score: -> per-member validation score ``(K,)``, lower is better (run without grad).
         generators: per-member shuffling generators (CPU).
     """
-    opt = torch.optim.Adam(module.parameters(), lr=config.lr)
+    # fused Adam: one kernel over all stacked parameters (halves the per-step overhead on CPU)
+    opt = torch.optim.Adam(module.parameters(), lr=config.lr, fused=True)
     record = TrainRecord()
     best = torch.full((members,), float("inf"))
     best_epoch = torch.zeros(members, dtype=torch.long)
