@@ -18,7 +18,8 @@ Physics: agents are frictionless spheres (r = 0.1, mass 1) with slide x/y joints
 Action per agent ``(forward, turn, interact)`` in [-1, 1]: a force ``FORCE * forward`` along the
 heading (recomputed every substep), a yaw torque ``TORQUE * turn``; drag ``v *= 0.75`` and
 ``omega *= 0.75`` once per control step (as navigation), so top speed is 0.4 m/s and top turn rate
-3 rad/s. dt = 0.1 in 4 Euler substeps. Doors are bodies on slide joints whose position is set
+3 rad/s; contacts never turn an agent (frictionless spheres: the yaw is integrated from the motor
+torque alone, which also removes MuJoCo's round-off contact torque). dt = 0.1 in 4 Euler substeps. Doors are bodies on slide joints whose position is set
 kinematically each substep: a toggle slides the door by its length within one control step (so
 at every observed step a door is fully open or fully closed, the paper's s in {0, 1}). A closed
 door is a box geom that collides with agents, so it really blocks the gap.
@@ -114,6 +115,8 @@ class TwoDoor(Sim):
         self._yq = np.array([m.jnt_qposadr[m.joint(f"agent{i}/yaw").id] for i in range(n)])
         self._yv = np.array([m.jnt_dofadr[m.joint(f"agent{i}/yaw").id] for i in range(n)])
         self._tau = np.array([m.actuator(f"agent{i}/tau").id for i in range(n)])
+        body = [m.body(f"agent{i}/body").id for i in range(n)]
+        self._yaw_inertia = m.body_inertia[body, 2] + m.dof_armature[self._yv]
         self.door_open = np.zeros((self.B, 2), bool)       # the doors' toggle state
         self.door_frac = np.zeros((self.B, 2))             # opening fraction at the step start
         self.outcome = np.zeros(self.B, np.int8)           # 0 running, 1 success, -1 failure
@@ -175,8 +178,8 @@ class TwoDoor(Sim):
     def intervene(self, var: str, delta: float, ids: Any = None) -> bool:
         """Ground-truth perturbations: ``.cos``/``.sin`` rotate the yaw joint so that component
         moves by ``delta`` (the other follows on the unit circle), ``.vyaw`` the yaw rate,
-        ``door_{c}.state`` toggles the door when ``|delta| >= 0.5`` (a door is 0 or 1 at every
-        step); door positions are fixed by the layout (False)."""
+        ``door_{c}.state`` toggles the door for any non-zero ``delta`` (a door is 0 or 1 at every
+        step, so a perturbation of it is a flip); door positions are fixed by the layout (False)."""
         head, _, f = var.partition(".")
         ids = self._ids(ids)
         if head.startswith("agent") and f in ("cos", "sin", "vyaw"):
@@ -192,7 +195,7 @@ class TwoDoor(Sim):
             return True
         if head.startswith("door_") and f == "state":
             k = DOOR_ORDER.index(head[5:])
-            if abs(delta) >= 0.5:
+            if delta != 0:
                 flip = ~self.door_open[ids, k]
                 self.door_open[ids, k] = flip
                 self.door_frac[ids, k] = flip.astype(float)
@@ -253,10 +256,18 @@ class TwoDoor(Sim):
         self.ctrl[:, self._act.ravel()] = f.reshape(self.B, -1)
         frac = self._frac0 + (self.door_open - self._frac0) * (k + 1) / self.substeps
         self._set_doors(np.arange(self.B), frac)
+        self._yaw0, self._w0 = self.qpos[:, self._yq].copy(), self.qvel[:, self._yv].copy()
 
     def _after_substep(self, k: int) -> None:
         frac = self._frac0 + (self.door_open - self._frac0) * (k + 1) / self.substeps
         self._set_doors(np.arange(self.B), frac)
+        # yaw: MuJoCo's semi-implicit Euler step of the motor torque alone. A frictionless sphere
+        # takes no torque from contacts; this removes their round-off torque (~1e-17), so the
+        # heading depends exactly on the agent's own turn action and yaw rate.
+        h = self.model.opt.timestep
+        w = self._w0 + h * self.ctrl[:, self._tau] / self._yaw_inertia
+        self.qvel[:, self._yv] = w
+        self.qpos[:, self._yq] = self._yaw0 + h * w
         if k == self.substeps - 1:
             self.door_frac = self.door_open.astype(float)
         if self.pinned.any():

@@ -269,3 +269,13 @@ def test_adapters_accept_two_door():
     from icwm_mj.envs import pettingzoo_env, torchrl_env
     parallel_api_test(pettingzoo_env("two_door", obs="partial", seed=0), num_cycles=30)
     check_env_specs(torchrl_env("two_door", obs="partial", batch=3, seed=0))
+
+
+def test_contacts_never_turn_an_agent():
+    sim = make("two_door")
+    park(sim, 0, (0.5, 0.9), 0.3)
+    park(sim, 1, (0.85, 1.0), 2.0)
+    for _ in range(20):                                              # 0 drives into 1, then the wall
+        sim.step(np.array([[[1.0, 0, 0], [0, 0, 0]]]))
+    assert not np.allclose(sim.positions()[0, 1], (0.85, 1.0))        # they did collide
+    assert np.array_equal(sim.headings()[0], [0.3, 2.0])
