@@ -157,3 +157,10 @@ def test_bad_specs_name_the_field(expert):
         CollectSpec("navigation", sigma=-0.1, transitions=10)
     with pytest.raises(ValueError, match="expert"):
         collect(CollectSpec("navigation", transitions=10), expert("give_way"), progress=False)
+
+
+@pytest.mark.slow
+def test_paper_cardinality_give_way_full(expert):
+    """The paper's normal give_way size, collected end to end (about 10 s)."""
+    ds = collect(train_specs("give_way", "paper", sigmas=(0.5,))[0], expert("give_way"), progress=False)
+    assert ds.n_transitions == 30_030 and ds.n_episodes == 61 and ds.lengths[-1] == 30
