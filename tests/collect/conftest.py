@@ -27,6 +27,6 @@ class GoToGoal:
         return np.clip(self.gain * (sim.goals() - sim.positions()), -1.0, 1.0)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def expert():
     return GoToGoal

@@ -13,10 +13,9 @@ from icwm_mj.collect.storage import DatasetFileError, load_dataset, save_dataset
 
 
 @pytest.fixture(scope="module")
-def saved(tmp_path_factory):
-    from tests.collect.conftest import GoToGoal
+def saved(tmp_path_factory, expert):
     path = tmp_path_factory.mktemp("ds") / "d.arrow"
-    ds = collect(CollectSpec("navigation", "train", sigma=0.5, transitions=700, batch=4), GoToGoal("navigation"),
+    ds = collect(CollectSpec("navigation", "train", sigma=0.5, transitions=700, batch=4), expert("navigation"),
                  progress=False)
     save_dataset(ds, path)
     return ds, path
