@@ -47,7 +47,8 @@ def main() -> None:
     n, epochs, rounds = (4000, 2, 1) if args.quick else (20000, 3, 3)
     d_s, d_a, k = 36, 4, args.members
     torch.set_num_threads(args.threads)
-    train, val = synthetic(n, d_s, d_a, 0), synthetic(n // 5, d_s, d_a, 1)
+    data = synthetic(n + n // 5, d_s, d_a, 0)
+    train, val = data.subset(np.arange(n)), data.subset(np.arange(n, n + n // 5))
     mask = (np.random.default_rng(2).random((d_s + d_a, d_s)) < 0.4).astype(float)
     cases = [("icwm_input", "icwm", ModelConfig(n_agents=2), mask, 256),
              ("icwm_input", "icwm", ModelConfig(n_agents=2), mask, 64),

@@ -140,6 +140,7 @@ class WorldModel:
         self.action_names: tuple[str, ...] = ()
         self.device = torch.device("cpu")
         self._stats: dict[str, torch.Tensor] = {}
+        self._noise: torch.Generator | None = None  # C-VAE sampling during training
 
     # ---- subclass hooks -------------------------------------------------------------------------
     def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
