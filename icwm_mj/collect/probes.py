@@ -27,7 +27,7 @@ from icwm_mj.collect.rollout import rollout
 from icwm_mj.collect.storage import Dataset, DatasetFileError, read_manifest, save_dataset, verify_file
 from icwm_mj.envs.core import Sim
 from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
-from icwm_mj.scenes.layout import Layout, Rect
+from icwm_mj.scenes.layout import Layout
 
 PAPER_PER_CELL = {"two_door": 200}
 DEFAULT_PER_CELL = 100
@@ -121,11 +121,7 @@ def _closed_door_cells(sim: Sim, centres: np.ndarray) -> np.ndarray:
 def probe_cells(layout: Layout, resolution: float, blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Cells ``(k, 2)`` as (iy, ix), their centres ``(k, 2)`` as (x, y), the grid flag array and the
     number of reachable cells left out because an agent at ``blocked`` (m, 2) occupies them."""
-    # seed the fill from every cell that touches a spawn region (a small region, like give_way's
-    # +-0.02 box, may hold no cell centre on a coarse grid)
-    grown = tuple(Rect(lo=(r.lo[0] - resolution / 2, r.lo[1] - resolution / 2),
-                       hi=(r.hi[0] + resolution / 2, r.hi[1] + resolution / 2)) for r in layout.spawn)
-    xs, ys, reach = layout.replace(spawn=grown).reachable_grid(resolution)
+    xs, ys, reach = layout.reachable_grid(resolution)
     cells = np.argwhere(reach)
     centres = np.stack([xs[cells[:, 1]], ys[cells[:, 0]]], axis=1)
     free = np.ones(len(cells), bool)

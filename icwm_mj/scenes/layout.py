@@ -252,20 +252,21 @@ class Layout:
     def reachable_grid(self, resolution: float | None = None,
                        sources: tuple[Rect, ...] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Free cells connected (4-neighbour flood fill) to ``sources`` (default: every spawn
-        region); same shapes as free_grid.
+        region); same shapes as free_grid. The fill starts from the free cells whose centres lie
+        in a source, or, for a source smaller than a cell, from the cell holding its centre.
 
         With ``transition="wrap"`` room sides are portals, which connect nothing new: the fill is
         the same.
         """
         xs, ys, free = self.free_grid(resolution)
         seen = np.zeros_like(free)
-        queue: deque[tuple[int, int]] = deque()
+        gx, gy = np.meshgrid(xs, ys)
         for s in self.spawn if sources is None else sources:
-            for iy, y in enumerate(ys):
-                for ix, x in enumerate(xs):
-                    if free[iy, ix] and s.contains(x, y) and not seen[iy, ix]:
-                        seen[iy, ix] = True
-                        queue.append((iy, ix))
+            inside = (gx >= s.lo[0]) & (gx <= s.hi[0]) & (gy >= s.lo[1]) & (gy <= s.hi[1])
+            if not inside.any():
+                inside[np.argmin(abs(ys - s.center[1])), np.argmin(abs(xs - s.center[0]))] = True
+            seen |= inside & free
+        queue: deque[tuple[int, int]] = deque(zip(*np.nonzero(seen)))
         while queue:
             iy, ix = queue.popleft()
             for jy, jx in ((iy + 1, ix), (iy - 1, ix), (iy, ix + 1), (iy, ix - 1)):
