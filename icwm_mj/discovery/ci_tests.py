@@ -25,7 +25,7 @@ from scipy import special, stats
 
 from .data import InsufficientSamplesError, LaggedSamples
 
-__all__ = ["CITest", "ParCorr", "RobustParCorr", "GSquared", "make_ci_test", "CI_TESTS"]
+__all__ = ["CITest", "SampleSet", "ParCorr", "RobustParCorr", "GSquared", "make_ci_test", "CI_TESTS"]
 
 Test = tuple[int, int, tuple[int, ...]]
 _CHUNK = 1 << 14
@@ -33,7 +33,7 @@ _THRES = 1e-5  # tigramite's clip of the uniform scores before the normal quanti
 
 
 @dataclass
-class _SampleSet:
+class SampleSet:
     """Moments of one sample set: n, node correlation matrix, which nodes are constant."""
 
     n: int
@@ -48,13 +48,16 @@ class CITest:
 
     ``run(x, y, z)`` takes node column indices (see :class:`LaggedSamples`) and returns
     ``(val, pval)``; ``prefetch(tests)`` evaluates many uncached tests in one batch.
+    A new test subclasses this and implements ``_build(rows) -> SampleSet`` (moments of one
+    sample set) and ``_compute(sample_set, tests) -> [(val, pval), ...]``; the class itself can
+    then be passed as ``ci_test`` to the discovery functions.
     """
 
     name = ""
 
     def __init__(self, samples: LaggedSamples):
         self.samples = samples
-        self._sets: dict[bytes, _SampleSet] = {}
+        self._sets: dict[bytes, SampleSet] = {}
         self._cache: dict[tuple, tuple[float, float]] = {}
         self.n_computed = 0
 
@@ -82,15 +85,15 @@ class CITest:
     # -- internals -----------------------------------------------------------------------
     @staticmethod
     def _key(x: int, y: int, z: Sequence[int]) -> tuple[tuple, tuple[int, ...]]:
-        zc, seen = [], {x, y}
-        for node in z:
-            if node not in seen:
-                seen.add(node)
-                zc.append(node)
-        zc = tuple(zc)
-        return (min(x, y), max(x, y), frozenset(zc)), zc
+        """Cache key (order of Z and of X, Y irrelevant) and Z without repeats or X, Y."""
+        zc = tuple(z)
+        zs = frozenset(zc)
+        if len(zs) != len(zc) or x in zs or y in zs:
+            zc = tuple(dict.fromkeys(c for c in zc if c != x and c != y))
+            zs = frozenset(zc)
+        return (x, y, zs) if x < y else (y, x, zs), zc
 
-    def _sample_set(self, key: bytes) -> _SampleSet:
+    def _sample_set(self, key: bytes) -> SampleSet:
         s = self._sets.get(key)
         if s is None:
             s = self._build(self.samples.rows_for_key(key))
@@ -116,10 +119,10 @@ class CITest:
                 f"{self.name}: test {name(x)} _|_ {name(y)} | {len(z)} conditions has "
                 f"{n} samples, needs more than {dim}")
 
-    def _build(self, rows: np.ndarray) -> _SampleSet:
+    def _build(self, rows: np.ndarray) -> SampleSet:
         raise NotImplementedError
 
-    def _compute(self, sset: _SampleSet, tests: list[Test]) -> list[tuple[float, float]]:
+    def _compute(self, sset: SampleSet, tests: list[Test]) -> list[tuple[float, float]]:
         raise NotImplementedError
 
 
@@ -136,22 +139,26 @@ class ParCorr(CITest):
 
     name = "parcorr"
 
-    def _build(self, rows: np.ndarray) -> _SampleSet:
+    def _build(self, rows: np.ndarray) -> SampleSet:
         k = self.samples.n_nodes
         gram = np.zeros((k, k))
         total = np.zeros(k)
-        lo = np.full(k, np.inf)
-        hi = np.full(k, -np.inf)
         for start in range(0, rows.size, _CHUNK):
-            b = self.samples.block(rows[start:start + _CHUNK], shifted=False)
-            np.fmin(lo, np.fmin.reduce(b, axis=0), out=lo)  # fmin/fmax skip NaN
-            np.fmax(hi, np.fmax.reduce(b, axis=0), out=hi)
-            b -= np.tile(self.samples.shift, self.samples.n_lags)
+            b = self.samples.block(rows[start:start + _CHUNK])
             if self.samples.has_missing:
                 np.nan_to_num(b, copy=False, nan=0.0)
             gram += b.T @ b
             total += b.sum(axis=0)
-        return _SampleSet(rows.size, lo == hi, _corr_from_gram(gram, total, rows.size), None, None)
+        n = rows.size
+        mean = total / n
+        var = np.diag(gram) / n - mean * mean
+        # A node is constant on these samples only if its variance is ~0; confirm exactly.
+        const = np.zeros(k, dtype=bool)
+        scale = np.tile(np.abs(self.samples.shift), self.samples.n_lags) ** 2 + 1.0
+        for col in np.nonzero(var <= 1e-10 * scale)[0]:
+            x = self.samples.column(int(col), rows)
+            const[col] = not np.isnan(x).any() and x.min() == x.max()
+        return SampleSet(n, const, _corr_from_gram(gram, total, n), None, None)
 
     def _compute(self, sset, tests):
         results: list[tuple[float, float] | None] = [None] * len(tests)
@@ -177,27 +184,68 @@ class RobustParCorr(ParCorr):
 
     name = "robust_parcorr"
 
-    def _build(self, rows: np.ndarray) -> _SampleSet:
+    def _build(self, rows: np.ndarray) -> SampleSet:
         n, k = rows.size, self.samples.n_nodes
-        yi = np.linspace(1.0 / n, 1.0, n)
-        scores = np.empty((n, k))
+        # The normal score of a sample depends only on its rank r: score = table[r - 1].
+        u = np.linspace(1.0 / n, 1.0, n)
+        u[u == 0.0] = _THRES
+        u[u == 1.0] = 1.0 - _THRES
+        table = special.ndtri(u)
+        ranks, const = self._ranks(rows)
+        gram = np.zeros((k, k))
+        total = np.zeros(k)
+        for start in range(0, n, _CHUNK):
+            b = table[ranks[start:start + _CHUNK] - 1]
+            gram += b.T @ b
+            total += b.sum(axis=0)
+        return SampleSet(n, const, _corr_from_gram(gram, total, n), None, None)
+
+    def _ranks(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, n_nodes) int32 ranks of every node over the sample set, and constancy flags.
+
+        Without missing values each node's samples are the variable's whole series minus a
+        few boundary steps per episode, so one sort per variable suffices: the rank within
+        the window is the rank in the series minus the excluded values that are <= it.
+        """
+        smp = self.samples
+        n, k = rows.size, smp.n_nodes
+        ranks = np.ones((n, k), dtype=np.int32)  # rank 1 for nodes never used here
         const = np.zeros(k, dtype=bool)
+        if not smp.has_missing:
+            total_t = smp.values.shape[0]
+            for var in range(smp.n_vars):
+                x = smp.values[:, var]
+                r_all = _right_ranks(x)[0]
+                for lag in range(smp.n_lags):
+                    t = smp.ref[rows] - lag
+                    outside = np.ones(total_t, dtype=bool)
+                    outside[t] = False
+                    excluded = np.sort(x[outside])
+                    r = r_all[t] - np.searchsorted(excluded, x[t], side="right")
+                    col = smp.node(var, lag)
+                    ranks[:, col] = r
+                    const[col] = r.min() == n
+            return ranks, const
         for col in range(k):
-            x = self.samples.column(col, rows)
-            if np.isnan(x).any():  # never used with this sample set
-                scores[:, col] = 0.0
+            x = smp.column(col, rows)
+            if np.isnan(x).any():  # such a node is never tested on this sample set
                 continue
-            xs = np.sort(x)
-            const[col] = xs[0] == xs[-1]
-            u = yi[np.searchsorted(xs, x, side="right") - 1]
-            u[u == 0.0] = _THRES
-            u[u == 1.0] = 1.0 - _THRES
-            scores[:, col] = special.ndtri(u)
-        mean = scores.mean(axis=0)
-        scores -= mean
-        gram = scores.T @ scores
-        del scores
-        return _SampleSet(n, const, _corr_from_gram(gram, np.zeros(k), n), None, None)
+            ranks[:, col], const[col] = _right_ranks(x)
+        return ranks, const
+
+
+def _right_ranks(x: np.ndarray) -> tuple[np.ndarray, bool]:
+    """1-based ranks with ties given the largest rank (= searchsorted(sort(x), x, 'right')),
+    which is what tigramite's ``np.interp(x, sort(x), linspace(1/n, 1, n))`` evaluates to;
+    also whether x is constant."""
+    order = np.argsort(x)
+    xs = x[order]
+    change = xs[1:] != xs[:-1]
+    ends = np.append(np.nonzero(change)[0], x.size - 1)      # last index of each tie group
+    group = np.concatenate(([0], np.cumsum(change)))
+    rank = np.empty(x.size, dtype=np.int64)
+    rank[order] = ends[group] + 1
+    return rank, ends.size == 1
 
 
 def _partial_corr(corr: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -233,7 +281,7 @@ class GSquared(CITest):
 
     name = "gsquared"
 
-    def _build(self, rows: np.ndarray) -> _SampleSet:
+    def _build(self, rows: np.ndarray) -> SampleSet:
         n, k = rows.size, self.samples.n_nodes
         codes = np.zeros((n, k), dtype=np.int32)
         levels = np.ones(k, dtype=np.int64)
@@ -244,7 +292,7 @@ class GSquared(CITest):
             uniq, inv = np.unique(x, return_inverse=True)
             codes[:, col] = inv.reshape(-1)
             levels[col] = uniq.size
-        return _SampleSet(n, levels == 1, None, codes, levels)
+        return SampleSet(n, levels == 1, None, codes, levels)
 
     def _compute(self, sset, tests):
         out = []
@@ -295,8 +343,11 @@ CI_TESTS: dict[str, type[CITest]] = {
 }
 
 
-def make_ci_test(name: str, samples: LaggedSamples) -> CITest:
-    """Instantiate the CI test called ``name`` on ``samples``."""
+def make_ci_test(name: str | type[CITest], samples: LaggedSamples) -> CITest:
+    """Instantiate the CI test ``name`` (a registered name or a CITest subclass)."""
+    if isinstance(name, type) and issubclass(name, CITest):
+        return name(samples)
     if not isinstance(name, str) or name not in CI_TESTS:
-        raise ValueError(f"ci_test: expected one of {sorted(CI_TESTS)}, got {name!r}")
+        raise ValueError(f"ci_test: expected one of {sorted(CI_TESTS)} or a CITest subclass, "
+                         f"got {name!r}")
     return CI_TESTS[name](samples)

@@ -161,15 +161,19 @@ class LaggedSamples:
         lag, var = divmod(col, self.n_vars)
         return f"{self.var_names[var]}(t-{lag})" if lag else f"{self.var_names[var]}(t)"
 
-    def block(self, rows: np.ndarray, shifted: bool = True) -> np.ndarray:
-        """Lagged design rows, shape (len(rows), n_nodes); ``rows`` index ``self.ref``."""
+    def block(self, rows: np.ndarray) -> np.ndarray:
+        """Lagged design rows minus the column shift, shape (len(rows), n_nodes); ``rows``
+        index ``self.ref``."""
         t = self.ref[rows]
         out = np.empty((t.size, self.n_nodes))
         n = self.n_vars
+        contiguous = t.size > 0 and t[-1] - t[0] == t.size - 1
         for lag in range(self.n_lags):
-            out[:, lag * n:(lag + 1) * n] = self.values[t - lag]
-        if shifted:
-            out -= np.tile(self.shift, self.n_lags)
+            if contiguous:  # one run of consecutive times: slices instead of fancy indexing
+                out[:, lag * n:(lag + 1) * n] = self.values[t[0] - lag:t[-1] + 1 - lag]
+            else:
+                out[:, lag * n:(lag + 1) * n] = self.values[t - lag]
+        out -= np.tile(self.shift, self.n_lags)
         return out
 
     def column(self, col: int, rows: np.ndarray) -> np.ndarray:

@@ -7,13 +7,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .ci_tests import CITest
 from .pcmci import lagged_pc
 
 __all__ = ["pc_stable"]
 
 
 def pc_stable(data: np.ndarray | Sequence[np.ndarray], *, alpha: float = 0.1,
-              ci_test: str = "parcorr", max_cond_dim: int | None = None,
+              ci_test: str | type[CITest] = "parcorr", max_cond_dim: int | None = None,
               missing_flag: float | None = None, var_names: Sequence[str] | None = None,
               contemp_collider_rule: str = "majority", conflict_resolution: bool = True,
               progress: bool = True) -> dict:
@@ -23,7 +24,7 @@ def pc_stable(data: np.ndarray | Sequence[np.ndarray], *, alpha: float = 0.1,
     ----------
     data : samples (T, N), or a sequence of (T_e, N) blocks that are pooled.
     alpha : significance level of every CI test (dependent iff p <= alpha).
-    ci_test : 'parcorr', 'robust_parcorr' or 'gsquared'.
+    ci_test : 'parcorr', 'robust_parcorr', 'gsquared' or a :class:`CITest` subclass.
     max_cond_dim : largest conditioning set (default N).
 
     Returns

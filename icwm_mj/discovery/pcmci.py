@@ -78,17 +78,18 @@ class _Engine:
         self.bar = tqdm(desc="discovery", unit=" tests", delay=1.0, disable=not progress,
                         leave=False)
         self._calls = 0
+        # node (var, -lag) -> column lag * N + var of the lagged design
+        self._col = {(v, -lag): lag * n_vars + v
+                     for lag in range(ci.samples.n_lags) for v in range(n_vars)}
 
     def close(self):
         self.bar.update(self._calls % 256)
         self.bar.close()
 
     # -- CI tests on nodes ---------------------------------------------------------------
-    def _col(self, node: Node) -> int:
-        return -node[1] * self.N + node[0]
-
     def _spec(self, x: Node, y: Node, z: Sequence[Node]):
-        return self._col(x), self._col(y), [self._col(n) for n in z]
+        col = self._col
+        return col[x], col[y], [col[n] for n in z]
 
     def run_test(self, x: Node, y: Node, z: Sequence[Node], alpha: float):
         val, pval = self.ci.run(*self._spec(x, y, z))
@@ -536,7 +537,7 @@ def _prepare(data, tau_max, missing_flag, var_names, ci_test):
 
 
 def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_max: int = 1,
-              pc_alpha: float = 0.1, alpha_level: float = 0.005, ci_test: str = "parcorr",
+              pc_alpha: float = 0.1, alpha_level: float = 0.005, ci_test: str | type[CITest] = "parcorr",
               max_conds_dim: int | None = None, max_conds_px: int | None = None,
               max_conds_py: int | None = None, max_combinations: int = 1,
               link_assumptions: dict | None = None, missing_flag: float | None = None,
@@ -554,7 +555,7 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
     pc_alpha : significance level of every CI test (one float).
     alpha_level : threshold stored in the result for the downstream mask
         (:func:`icwm_mj.discovery.lagged_mask`); it does not change the graph.
-    ci_test : 'parcorr', 'robust_parcorr' or 'gsquared'.
+    ci_test : 'parcorr', 'robust_parcorr', 'gsquared' or a :class:`CITest` subclass.
     max_conds_dim, max_combinations : PC1 limits (max_combinations applies to PC1 only); the
         skeleton's max_conds_dim defaults to N as in tigramite.
     max_conds_px, max_conds_py, max_conds_px_lagged : caps on the lagged parents of X and Y
@@ -633,7 +634,7 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
 
 
 def lagged_pc(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_max: int = 1,
-              pc_alpha: float = 0.01, ci_test: str = "parcorr", max_conds_dim: int | None = None,
+              pc_alpha: float = 0.01, ci_test: str | type[CITest] = "parcorr", max_conds_dim: int | None = None,
               max_combinations: int | None = None, link_assumptions: dict | None = None,
               missing_flag: float | None = None, var_names: Sequence[str] | None = None,
               contemp_collider_rule: str = "majority", conflict_resolution: bool = True,
