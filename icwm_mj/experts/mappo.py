@@ -59,6 +59,7 @@ class MappoConfig:
     minibatch: int = 800
     eval_every: int = 10          # iterations between deterministic evaluations (checkpoint selection)
     eval_episodes: int = 32
+    shaping: str = "default"      # training reward shaping (icwm_mj.experts.train.SHAPING)
 
 
 PAPER: dict[str, MappoConfig] = {

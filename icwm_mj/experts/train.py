@@ -15,12 +15,18 @@ Files in ``--out`` (default ``assets/experts/<tag>``): ``policy.pt``, ``manifest
 ``--frames`` in total), ``log.csv``, ``reward.png``. All are written atomically.
 
 Rewards: the env's own reward is what is logged and evaluated. Training adds potential-based
-shaping ``F = gamma * phi(s') - phi(s)`` (to every agent) only for envs listed in ``SHAPING``:
-two_door, whose own reward is sparse, gets ``phi = red_open + 1 - d / 3``, with ``d`` the
-distance of the nearer agent to the interaction point of the next door (red while red is closed,
-then blue), so phi is in [0, 2]. phi of a terminal state is not zeroed (the shaped return then
-favours ending in high-potential states, i.e. success). navigation and give_way rewards are
-already dense goal-distance differences and are used unshaped.
+shaping ``F = g * phi(s') - phi(s)`` (to every agent) where ``MappoConfig.shaping`` names one of
+``SHAPING`` (default: the env's entry in ``DEFAULT_SHAPING``):
+
+- ``doors`` (two_door, whose own reward is sparse): ``phi = red_open + 1 - d / 3``, ``d`` the
+  distance of the nearer agent to the interaction point of the next door (red while red is
+  closed, then blue), phi in [0, 2], ``g = gamma``. phi of a terminal state is not zeroed (the
+  shaped return then favours ending in high-potential states, i.e. success).
+- ``bay`` (give_way): ``phi = d1 - D1`` with ``d1`` agent 1's straight distance to its goal and
+  ``D1`` its distance via the bay (``|p1 - bay| + |bay - g1|``) until agent 0 has passed the bay,
+  ``d1`` afterwards (so phi = 0 then); ``g = 1``, the same undiscounted difference form as the
+  env's own goal-distance reward, which it turns into progress along the yield route.
+- ``none``: navigation (its reward is already a dense goal-distance difference).
 """
 
 from __future__ import annotations
@@ -54,6 +60,19 @@ CSV_FIELDS = ("iteration", "frames", "seconds", "train_return", "train_episodes"
               "loss_critic", "loss_entropy", "eval_success", "eval_return", "eval_length")
 
 
+def _give_way_potential(sim) -> np.ndarray:
+    """(B,) phi = d1 - D1 (see the module docstring)."""
+    bay_room = sim.layout.rooms[1]
+    side = 1.0 if bay_room.lo[1] > 0 else -1.0
+    bay = np.array([0.5 * (bay_room.lo[0] + bay_room.hi[0]), side * 0.45])
+    pos, goal = sim.positions(), sim.goals()
+    heading0 = np.sign(goal[:, 0, 0] - sim.layout.spawn[0].lo[0])
+    passed = heading0 * (pos[:, 0, 0] - bay[0]) > 0.4
+    d1 = np.linalg.norm(pos[:, 1] - goal[:, 1], axis=-1)
+    via = np.linalg.norm(pos[:, 1] - bay, axis=-1) + np.linalg.norm(bay - goal[:, 1], axis=-1)
+    return np.where(passed, 0.0, d1 - via)
+
+
 def _two_door_potential(sim) -> np.ndarray:
     """(B,) phi = red_open + 1 - d / 3 (see the module docstring)."""
     red_open = sim.door_open[:, 0].astype(float)
@@ -66,18 +85,24 @@ def _two_door_potential(sim) -> np.ndarray:
     return red_open + 1.0 - np.minimum(d, 3.0) / 3.0
 
 
-SHAPING = {"two_door": _two_door_potential}
+SHAPING = {"doors": (_two_door_potential, True), "bay": (_give_way_potential, False)}   # name: (phi, discounted)
+DEFAULT_SHAPING = {"navigation": "none", "give_way": "bay", "two_door": "doors"}
 
 
-def _training_env(env: str, n_agents: int | None, obs: str, batch: int, seed: int, gamma: float):
+def _training_env(env: str, n_agents: int | None, obs: str, batch: int, seed: int, gamma: float,
+                  shaping: str = "none"):
     """The torchrl env used for training: records episode returns of the env's own reward
-    (mean over agents) and adds the potential-based shaping of ``SHAPING[env]`` if any."""
+    (mean over agents) and adds the potential-based shaping ``SHAPING[shaping]`` unless "none"."""
+    if shaping != "none" and shaping not in SHAPING:
+        raise ValueError(f"shaping {shaping!r}: known {', '.join(['none', *SHAPING])}")
+    potential, discounted = SHAPING[shaping] if shaping != "none" else (None, False)
+    g = gamma if discounted else 1.0
     from icwm_mj.envs.torchrl import SimTorchRLEnv
 
     class TrainingEnv(SimTorchRLEnv):
         def __init__(self, sim):
             super().__init__(sim)
-            self.potential = SHAPING.get(env)
+            self.potential = potential
             self.phi = self.potential(sim) if self.potential else None
             self.running = np.zeros(sim.B)
             self.finished: list[float] = []
@@ -97,7 +122,7 @@ def _training_env(env: str, n_agents: int | None, obs: str, batch: int, seed: in
             self.running[done] = 0.0
             if self.potential is not None:
                 phi = self.potential(self.sim)
-                shaped = torch.as_tensor(gamma * phi - self.phi, dtype=torch.float32)
+                shaped = torch.as_tensor(g * phi - self.phi, dtype=torch.float32)
                 out["agents"]["reward"] = reward + shaped[:, None, None]
                 self.phi = phi
             return out
@@ -170,7 +195,8 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
 
     iteration = 0 if resume is None else resume["iteration"]
     done_frames = 0 if resume is None else resume["frames"]
-    base = _training_env(env, n_agents, obs, cfg.worlds, seed + 7919 * iteration, cfg.gamma)
+    base = _training_env(env, n_agents, obs, cfg.worlds, seed + 7919 * iteration, cfg.gamma,
+                         DEFAULT_SHAPING[env] if cfg.shaping == "default" else cfg.shaping)
     sim = base.sim
     dims = Dims(sim.n_agents, sim.obs_dim, sim.action_dim)
     actor, critic = build_actor(cfg, dims), build_critic(cfg, dims)
@@ -288,13 +314,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-every", type=int, default=None)
     p.add_argument("--eval-episodes", type=int, default=None)
     p.add_argument("--final-episodes", type=int, default=FINAL_EPISODES)
+    p.add_argument("--shaping", default=None, help="training shaping: default (the env's), none, doors, bay")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     if a.env not in PAPER:
         p.error(f"env {a.env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
     over = {k: v for k, v in dict(worlds=a.worlds, rollout_steps=a.rollout_steps, epochs=a.epochs,
                                   minibatch=a.minibatch, eval_every=a.eval_every,
-                                  eval_episodes=a.eval_episodes).items() if v is not None}
+                                  eval_episodes=a.eval_episodes, shaping=a.shaping).items() if v is not None}
     cfg = replace(PAPER[a.env], **over)
     if cfg.worlds * cfg.rollout_steps % cfg.minibatch:
         p.error(f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = {cfg.worlds * cfg.rollout_steps}")

@@ -74,8 +74,8 @@ def test_resume_refuses_other_env(run):
 
 def test_two_door_shaping_is_potential_based():
     from icwm_mj.experts.train import SHAPING, _training_env
-    env = _training_env("two_door", None, "full", 4, 0, 0.9)
-    sim, phi = env.sim, SHAPING["two_door"]
+    env = _training_env("two_door", None, "full", 4, 0, 0.9, "doors")
+    sim, phi = env.sim, SHAPING["doors"][0]
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
