@@ -106,6 +106,8 @@ class Sim:
         self.action_schema = Schema(tuple(Var(f"agent{i}.{c}", "action", i) for i in range(self.n_agents)
                                           for c in self.action_labels))
         self._extra_keys: tuple[str, ...] = ()
+        cls = type(self)
+        self._substep_hooks = cls._substep is not Sim._substep or cls._after_substep is not Sim._after_substep
         self._init_extra()
         self.reset()
 
@@ -276,12 +278,15 @@ class Sim:
         u[self.pinned] = 0.0
         self._apply_actions(u)
         pins = self.pinned.any()
-        for k in range(self.substeps):
-            self._substep(k)
-            self.sim.step()
-            if pins:
-                self._hold_pins()
-            self._after_substep(k)
+        if not pins and not self._substep_hooks:
+            self.sim.step(nstep=self.substeps)    # one C call; same result as substep-wise calls
+        else:
+            for k in range(self.substeps):
+                self._substep(k)
+                self.sim.step()
+                if pins:
+                    self._hold_pins()
+                self._after_substep(k)
         self._check_physics()
         self.t += 1
         state = self.state()

@@ -59,6 +59,7 @@ class Navigation(Sim):
         self.prev_dist = np.zeros((self.B, self.n_agents))
         self._extra_keys = ("prev_dist",)
         self._dirs = ray_directions(N_RAYS)
+        self._src, self._dst = np.nonzero(~np.eye(self.n_agents, dtype=bool))  # pairs, grouped by i
         self._block = 4 + 2 * self.n_agents + N_RAYS
         peer = np.ones((self.n_agents, self.n_agents), bool) & ~np.eye(self.n_agents, dtype=bool)
         cols = [i * self._block + 4 + 2 * j + c for i in range(self.n_agents)
@@ -120,14 +121,16 @@ class Navigation(Sim):
         return mask_missing(obs) if self.obs_mode == "partial" else obs.copy()
 
     def _reward(self) -> np.ndarray:
-        dist = self._distances()
+        pos = self.positions()
+        diff = pos - self.goals()
+        dist = np.sqrt((diff * diff).sum(-1))
         shaping = (self.prev_dist - dist).sum(axis=1, keepdims=True)
         self.prev_dist = dist
         final = np.where((dist < GOAL_RADIUS).all(axis=1, keepdims=True), FINAL_REWARD, 0.0)
-        pos = self.positions()
-        gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1) - 2 * self.layout.agent_radius
-        hits = (gap <= COLLISION_GAP) & ~np.eye(self.n_agents, dtype=bool)
-        return shaping + final + COLLISION_PENALTY * hits.sum(axis=2)
+        rel = pos[:, self._src] - pos[:, self._dst]                     # ordered pairs i != j
+        gap = np.sqrt((rel * rel).sum(-1)) - 2 * self.layout.agent_radius
+        hits = (gap <= COLLISION_GAP).reshape(self.B, self.n_agents, self.n_agents - 1).sum(axis=2)
+        return shaping + final + COLLISION_PENALTY * hits
 
     def _terminated(self) -> np.ndarray:
         return (self.prev_dist < DONE_RADIUS).all(axis=1)     # _reward has just set the distances
