@@ -30,6 +30,8 @@ __all__ = ["CITest", "SampleSet", "ParCorr", "RobustParCorr", "GSquared", "make_
 Test = tuple[int, int, tuple[int, ...]]
 _CHUNK = 1 << 14
 _THRES = 1e-5  # tigramite's clip of the uniform scores before the normal quantile
+_DETERMINISTIC = 1e-12  # residual variance (in correlation units) treated as exactly zero
+_PREFETCH_BATCH = 8192
 
 
 @dataclass
@@ -79,6 +81,9 @@ class CITest:
             seen.add(key)
             todo.append((x, y, zc))
             keys.append(key)
+            if len(todo) == _PREFETCH_BATCH:  # bounded memory for huge phases
+                self._evaluate(todo, keys)
+                todo, keys, seen = [], [], set()
         if todo:
             self._evaluate(todo, keys)
 
@@ -260,9 +265,11 @@ def _partial_corr(corr: np.ndarray, idx: np.ndarray) -> np.ndarray:
         except np.linalg.LinAlgError:  # collinear conditions: least squares, item by item
             w = np.stack([np.linalg.lstsq(a, b, rcond=None)[0] for a, b in zip(szz, szxy)])
         res = sub[:, :2, :2] - np.einsum("bki,bkj->bij", szxy, w)
-        denom = np.sqrt(np.clip(res[:, 0, 0] * res[:, 1, 1], 0.0, None))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            vals = np.where(denom > 0, res[:, 0, 1] / denom, 0.0)
+        # X or Y (almost) a linear function of Z: 1 - R^2 below _DETERMINISTIC. Then X _|_ Y | Z
+        # holds trivially and we return val = 0 (tigramite's value there is round-off noise).
+        ok = (res[:, 0, 0] > _DETERMINISTIC) & (res[:, 1, 1] > _DETERMINISTIC)
+        denom = np.sqrt(np.where(ok, res[:, 0, 0] * res[:, 1, 1], 1.0))
+        vals = np.where(ok, res[:, 0, 1] / denom, 0.0)
     return np.clip(vals, -1.0, 1.0)
 
 

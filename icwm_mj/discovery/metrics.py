@@ -27,8 +27,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from sklearn.metrics import average_precision_score, roc_auc_score
-
 from .mask import LaggedMask
 
 __all__ = [
@@ -105,6 +103,8 @@ def auroc(scores: np.ndarray, true: np.ndarray) -> float:
     y = t.ravel() > 0.5
     if y.all() or not y.any():
         return float("nan")
+    from sklearn.metrics import roc_auc_score  # heavy import, only when needed
+
     return float(roc_auc_score(y, s.ravel()))
 
 
@@ -114,6 +114,8 @@ def average_precision(scores: np.ndarray, true: np.ndarray) -> float:
     y = t.ravel() > 0.5
     if y.all() or not y.any():
         return float("nan")
+    from sklearn.metrics import average_precision_score
+
     return float(average_precision_score(y, s.ravel()))
 
 

@@ -75,8 +75,8 @@ class _Engine:
     def __init__(self, ci: CITest, n_vars: int, progress: bool):
         self.ci = ci
         self.N = n_vars
-        self.bar = tqdm(desc="discovery", unit=" tests", delay=1.0, disable=not progress,
-                        leave=False)
+        self.bar = tqdm(desc="discovery", unit=" tests", delay=1.0, mininterval=1.0,
+                        disable=not progress, leave=False)
         self._calls = 0
         # node (var, -lag) -> column lag * N + var of the lagged design
         self._col = {(v, -lag): lag * n_vars + v
@@ -366,19 +366,16 @@ class _Engine:
                 return list(out)
 
             adjt = self.adj(graph, contemp=contemp_mode)
-            plan = []
+            self.bar.set_description("collider phase")
             for t in triples:
                 (i, tau), k, j = t
-                tmp = subsets([(l, tl) for (l, tl) in adjt[j] if not (l == i and tau == tl)])
+                subs = subsets([(l, tl) for (l, tl) in adjt[j] if not (l == i and tau == tl)])
                 if tau == 0:
-                    tmp += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
-                plan.append(list(dict.fromkeys(tmp)))  # dedupe ordered subsets, keep order
-            self.bar.set_description("collider phase")
-            self.prefetch(((i, tau), (j, 0), self.conditions(i, abs(tau), j, S, *ctx))
-                          for ((i, tau), k, j), subs in zip(triples, plan) for S in subs
-                          if not (graph[i, j, abs(tau)] != "" and graph[i, j, abs(tau)][1] == "-"))
-            for t, subs in zip(triples, plan):
-                (i, tau), k, j = t
+                    subs += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
+                subs = list(dict.fromkeys(subs))  # dedupe (ordered) subsets, as tigramite
+                # graph[i, j, |tau|] is '' for an unshielded triple, so every subset is tested
+                self.prefetch(((i, tau), (j, 0), self.conditions(i, abs(tau), j, S, *ctx))
+                              for S in subs)
                 seps = []
                 for S in subs:
                     _, _, dependent = self.pcalg_test(graph, i, abs(tau), j, S, ctx, pc_alpha)
