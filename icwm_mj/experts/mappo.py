@@ -30,7 +30,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
 from icwm_mj.envs.core import Sim
-from icwm_mj.io import atomic_write_bytes, sha256_file
+from icwm_mj.io import sha256_file
 
 
 class CheckpointError(ValueError):
@@ -151,9 +151,3 @@ class MappoExpert:
             raise ValueError(f"obs: expected (B, {self.dims.n_agents}, {self.dims.obs_dim}), got {obs.shape}")
         a = deterministic_actions(self.actor, torch.as_tensor(obs, dtype=torch.float32))
         return a.numpy().astype(np.float64).clip(-1.0, 1.0)
-
-
-def write_policy(folder: Path, cfg: MappoConfig, dims: Dims, actor: ProbabilisticActor) -> str:
-    """Atomically write ``folder``/policy.pt; returns its sha256."""
-    path = atomic_write_bytes(folder / "policy.pt", policy_bytes(cfg, dims, actor))
-    return sha256_file(path)
