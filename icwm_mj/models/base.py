@@ -17,8 +17,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -27,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from icwm_mj.io import atomic_write_bytes
 from icwm_mj.models.data import Transitions
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
@@ -83,26 +82,6 @@ class ModelConfig:
     def hidden(self) -> int:
         """Hidden width of the MLPs."""
         return self.hidden_per_agent * self.n_agents
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same folder, fsync, rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def _sha256(data: bytes) -> str:
@@ -321,8 +300,8 @@ class WorldModel:
             "record": asdict(self.record),
             "weights_sha256": _sha256(blob),
         }
-        _atomic_write(path / "weights.pt", blob)
-        _atomic_write(path / "manifest.json", json.dumps(manifest, indent=1).encode())
+        atomic_write_bytes(path / "weights.pt", blob)
+        atomic_write_bytes(path / "manifest.json", json.dumps(manifest, indent=1).encode())
         return path
 
     @staticmethod

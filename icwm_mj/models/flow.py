@@ -28,7 +28,8 @@ import numpy as np
 import torch
 import zuko
 
-from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, _atomic_write, load_model
+from icwm_mj.io import atomic_write_bytes
+from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, load_model
 from icwm_mj.models.data import Transitions
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, NotFittedError
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
@@ -155,8 +156,8 @@ class SpineCloud:
         manifest = {"schema_version": CLOUD_SCHEMA_VERSION, "flow_config": asdict(self.flow_config),
                     "train_config": asdict(self.train_config), "record": asdict(self.record),
                     "spine_kind": self.spine.kind, "cloud_sha256": hashlib.sha256(blob).hexdigest()}
-        _atomic_write(path / "cloud.pt", blob)
-        _atomic_write(path / "manifest.json", json.dumps(manifest, indent=1).encode())
+        atomic_write_bytes(path / "cloud.pt", blob)
+        atomic_write_bytes(path / "manifest.json", json.dumps(manifest, indent=1).encode())
         return path
 
     @staticmethod

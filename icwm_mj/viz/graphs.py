@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 from typing import Sequence
@@ -11,6 +12,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+from icwm_mj.io import atomic_write_bytes  # noqa: E402
 
 
 def plot_adjacency(matrix: np.ndarray, inputs: Sequence[str], outputs: Sequence[str], *,
@@ -36,14 +39,11 @@ def plot_adjacency(matrix: np.ndarray, inputs: Sequence[str], outputs: Sequence[
 
 def save_adjacency(path: str | os.PathLike, matrix: np.ndarray, inputs: Sequence[str],
                    outputs: Sequence[str], *, title: str = "") -> Path:
-    """Write the heatmap PNG to ``path`` (via a temp file, then rename)."""
+    """Write the heatmap PNG to ``path`` atomically."""
     ax = plot_adjacency(matrix, inputs, outputs, title=title)
     fig = ax.figure
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_bytes(path, buf.getvalue())
