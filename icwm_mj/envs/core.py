@@ -181,6 +181,11 @@ class Sim:
         """(B, n_agents, 2) goal positions; (B, 0, 2) for an env without goals (two_door)."""
         return self.mocap[:, self._goal_mocap, :2]
 
+    def goal_distances(self) -> np.ndarray:
+        """(B, n_agents) distance of each agent's centre from its own goal."""
+        diff = self.positions() - self.goals()
+        return np.sqrt((diff * diff).sum(-1))
+
     def state(self) -> np.ndarray:
         """(B, n_state) the current state with the observation mode applied."""
         return self._degrade(self.true_state())

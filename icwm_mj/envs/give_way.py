@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from icwm_mj.envs.core import Sim
-from icwm_mj.envs.schema import Schema, Var
+from icwm_mj.envs.schema import Schema, Var, planar_kinematics
 from icwm_mj.scenes.builder import Physics
 
 V_MAX = 0.5
@@ -51,8 +51,7 @@ class GiveWay(Sim):
     def state_schema(self) -> Schema:
         out: list[Var] = []
         for i in range(self.n_agents):
-            out += [Var(f"agent{i}.x", "position", i), Var(f"agent{i}.y", "position", i),
-                    Var(f"agent{i}.vx", "velocity", i), Var(f"agent{i}.vy", "velocity", i)]
+            out += planar_kinematics(i)
         out += [Var("rel.dx", "relative"), Var("rel.dy", "relative")]
         return Schema(tuple(out))
 
@@ -70,11 +69,8 @@ class GiveWay(Sim):
             self.qpos[np.ix_(ids, self._qx[i])] = self.rng.uniform(region.lo, region.hi, (len(ids), 2))
             self.mocap[ids, self._goal_mocap[i], :2] = self.layout.goals[i]
 
-    def _distances(self) -> np.ndarray:
-        return np.linalg.norm(self.positions() - self.goals(), axis=-1)
-
     def _after_placement(self, ids: np.ndarray) -> None:
-        self.prev_dist[ids] = self._distances()[ids]
+        self.prev_dist[ids] = self.goal_distances()[ids]
         self.pid_accum[ids] = 0.0
         self.pid_prev[ids] = 0.0
 
@@ -131,7 +127,7 @@ class GiveWay(Sim):
         return np.concatenate([kin, kin[..., :2] - other], axis=-1)
 
     def _reward(self) -> np.ndarray:
-        dist = self._distances()
+        dist = self.goal_distances()
         shaping = (self.prev_dist - dist).sum(axis=1, keepdims=True)
         self.prev_dist = dist
         final = np.where((dist < GOAL_RADIUS).all(axis=1, keepdims=True), FINAL_REWARD, 0.0)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from icwm_mj.envs.core import Sim, mask_missing
-from icwm_mj.envs.schema import MISSING, Schema, Var
+from icwm_mj.envs.schema import MISSING, Schema, Var, planar_kinematics
 from icwm_mj.envs.sensors import lidar, ray_directions
 from icwm_mj.scenes.builder import Physics
 
@@ -48,8 +48,7 @@ class Navigation(Sim):
     def state_schema(self) -> Schema:
         out: list[Var] = []
         for i in range(self.n_agents):
-            out += [Var(f"agent{i}.x", "position", i), Var(f"agent{i}.y", "position", i),
-                    Var(f"agent{i}.vx", "velocity", i), Var(f"agent{i}.vy", "velocity", i)]
+            out += planar_kinematics(i)
             for j in range(self.n_agents):
                 out += [Var(f"agent{i}.goal{j}.dx", "goal", i), Var(f"agent{i}.goal{j}.dy", "goal", i)]
             out += [Var(f"agent{i}.lidar{k:02d}", "lidar", i) for k in range(N_RAYS)]
@@ -91,11 +90,8 @@ class Navigation(Sim):
             return True
         return super().intervene(var, delta, ids)
 
-    def _distances(self) -> np.ndarray:
-        return np.linalg.norm(self.positions() - self.goals(), axis=-1)
-
     def _after_placement(self, ids: np.ndarray) -> None:
-        self.prev_dist[ids] = self._distances()[ids]
+        self.prev_dist[ids] = self.goal_distances()[ids]
 
     def _apply_actions(self, u: np.ndarray) -> None:
         norm = np.linalg.norm(u, axis=-1, keepdims=True)

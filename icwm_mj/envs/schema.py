@@ -73,3 +73,9 @@ class Schema:
     @classmethod
     def from_list(cls, items: list[dict[str, Any]]) -> Schema:
         return cls(tuple(Var(d["name"], d["tag"], d.get("agent"), bool(d.get("dynamic", True))) for d in items))
+
+
+def planar_kinematics(agent: int) -> list[Var]:
+    """``agent{i}.x, .y, .vx, .vy``: the position and velocity block of a planar agent."""
+    return [Var(f"agent{agent}.x", "position", agent), Var(f"agent{agent}.y", "position", agent),
+            Var(f"agent{agent}.vx", "velocity", agent), Var(f"agent{agent}.vy", "velocity", agent)]
