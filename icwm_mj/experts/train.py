@@ -207,6 +207,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     loss.make_value_estimator(ValueEstimators.GAE, gamma=cfg.gamma, lmbda=cfg.lmbda)
     optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
     rows: list[dict] = []
+    commands = [command]
     best: tuple[float, float] | None = None
     elapsed = 0.0
     if resume is not None:
@@ -214,6 +215,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         critic.load_state_dict(resume["critic"])
         optim.load_state_dict(resume["optim"])
         rows, elapsed = resume["rows"], resume["seconds"]
+        commands = resume.get("commands", ["(not recorded)"]) + commands
         best = tuple(resume["best"]) if resume["best"] is not None else None
 
     per_batch = cfg.worlds * cfg.rollout_steps
@@ -226,7 +228,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     def save_state() -> None:
         blob = {"config": asdict(cfg), "env": [env, n_agents, obs], "iteration": iteration, "frames": done_frames,
                 "actor": actor.state_dict(), "critic": critic.state_dict(), "optim": optim.state_dict(),
-                "rows": rows, "best": best, "seconds": time.time() - t0}
+                "rows": rows, "best": best, "seconds": time.time() - t0, "commands": commands}
         buf = io.BytesIO()
         torch.save(blob, buf)
         atomic_write_bytes(state_path, buf.getvalue())
@@ -288,7 +290,8 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
                 "deterministic_action": "tanh(loc) of the TanhNormal (torchrl DETERMINISTIC sample)",
                 "selection": {"best_success": best[0] if best else None, "best_return": best[1] if best else None,
                               "episodes": cfg.eval_episodes, "seed": SELECT_SEED},
-                "training_seconds": round(time.time() - t0, 1), "command": command}
+                "training_seconds": round(time.time() - t0, 1), "command": command,
+                "commands": commands}
     atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))   # so MappoExpert.load verifies
     score = evaluate_expert(MappoExpert.load(out), env, n_agents=n_agents, obs=obs, episodes=final_episodes,
                             seed=FINAL_SEED)

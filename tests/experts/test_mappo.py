@@ -39,6 +39,7 @@ def test_log_checkpoint_and_manifest(run):
     assert all(np.isfinite(float(r["loss_critic"])) for r in rows)
     m = json.loads((out / "manifest.json").read_text())
     assert m["frames"] == 1000 and m["iterations"] == 5 and m["env"] == "navigation"
+    assert [c.split("--frames ")[1].split()[0] for c in m["commands"]] == ["600", "1000"]   # both invocations
     assert m["layout_hash"] == make("navigation", n_agents=2).layout.hash
     assert m["evaluation"]["episodes"] == 3 and m["meets_bar"] is False        # 3 episodes never meet it
     assert m["config"]["actor_cells"] == 64 and m["config"]["lr"] == 5e-4
