@@ -168,7 +168,7 @@ def main() -> None:
                                                                  (40, 5000)) for ci in tests]
         side.append(dict(kind="nav", episodes=20, test="robust_parcorr"))
         alone = [dict(kind="var", N=40, T=300000, test=t) for t in tests]
-        alone.append(dict(kind="nav", episodes=2850, test="robust_parcorr"))
+        alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
 
     rows, checks, ours_only = [], [], []
     header = f"{'case':58s} {'ours s':>9s} {'tigr. s':>9s} {'speed-up':>9s} " \

@@ -115,3 +115,18 @@ def test_too_few_samples_raise():
     ours = ParCorr(_samples(var_process(6, 6, 0), tau_max=0))
     with pytest.raises(InsufficientSamplesError, match="6 samples"):
         ours.run(0, 1, [2, 3, 4, 5])
+
+
+def test_deterministic_relation_counts_as_independent():
+    """pos(t) = pos(t-1) + vel(t) exactly: given both, pos(t) carries nothing more, so the
+    test returns val 0, p 1 (tigramite's value here is floating-point noise)."""
+    rng = np.random.default_rng(0)
+    vel = rng.normal(size=400)
+    pos = np.cumsum(vel)
+    other = rng.normal(size=400)
+    ours = ParCorr(_samples(np.column_stack([pos, vel, other]), tau_max=1))
+    n = 3  # node (var, lag) -> lag * 3 + var
+    val, pval = ours.run(0, 2, [n + 0, 1])          # pos(t) _|_ other(t) | pos(t-1), vel(t)
+    assert (val, pval) == (0.0, 1.0)
+    val, pval = ours.run(0, 2, [n + 0])             # not deterministic without vel(t)
+    assert 0.0 < pval < 1.0 and val != 0.0
