@@ -135,8 +135,12 @@ def test_matches_tigramite_large(seed, tau_max, ci_test):
     data = var_process(12, 20000, 100 + seed, tau=tau_max)
     if seed == 1:
         data[5000:5100, 3] = -99.0
-    ref = run_tigramite(data, ci_test, missing_flag=-99.0, tau_max=tau_max, pc_alpha=0.1)
-    assert_same_result(ours(data, ci_test=ci_test, tau_max=tau_max, missing_flag=-99.0), ref)
+    res = ours(data, ci_test=ci_test, tau_max=tau_max, missing_flag=-99.0)
+    try:
+        ref = run_tigramite(data, ci_test, missing_flag=-99.0, tau_max=tau_max, pc_alpha=0.1)
+    except np.linalg.LinAlgError as err:  # seen: robust, tau 2, seed 0 ("Incompatible dimensions")
+        pytest.skip(f"tigramite itself fails on this case: {err}")
+    assert_same_result(res, ref)
 
 
 # --- oracle: with perfect CI answers PCMCI+ recovers the true graph ---------------------------
