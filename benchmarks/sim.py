@@ -9,7 +9,8 @@ Rows, measured in the same run on the same scene:
     (``pip install vmas``; the ``bench`` extra), torch at 1 thread (ratio = ours / vmas, goal >= 1).
 
 CPU time is ``time.process_time`` (all threads of this process), so another tenant's load on
-the machine does not count against either side. ``--quick`` runs shorter timings.
+the machine does not count against either side; the three are timed in alternating rounds and the
+median round is reported, so load drifts hit all of them. ``--quick`` runs shorter timings.
 """
 
 from __future__ import annotations
@@ -22,9 +23,7 @@ import numpy as np
 
 
 def _cpu_rate(step, batch: int, seconds: float) -> float:
-    """env-steps per CPU-second of ``step()`` (one call = one batch-step), after a warm-up."""
-    for _ in range(5):
-        step()
+    """env-steps per CPU-second of ``step()`` (one call = one batch-step) over ``seconds``."""
     n, t0 = 0, time.process_time()
     while True:
         for _ in range(10):
@@ -35,7 +34,19 @@ def _cpu_rate(step, batch: int, seconds: float) -> float:
             return batch * n / dt
 
 
-def bench_ours(batch: int, seconds: float) -> float:
+def interleaved(steppers: dict, batch: int, seconds: float, rounds: int) -> dict:
+    """Median rate of each stepper over ``rounds`` alternating timings (so load drifts hit all)."""
+    for step in steppers.values():
+        for _ in range(5):
+            step()
+    rates: dict = {k: [] for k in steppers}
+    for _ in range(rounds):
+        for k, step in steppers.items():
+            rates[k].append(_cpu_rate(step, batch, seconds / rounds))
+    return {k: float(np.median(v)) for k, v in rates.items()}
+
+
+def ours_stepper(batch: int):
     from icwm_mj.envs import make
     sim = make("navigation", n_agents=2, batch=batch, seed=0)
     rng = np.random.default_rng(0)
@@ -48,10 +59,10 @@ def bench_ours(batch: int, seconds: float) -> float:
         done = r.terminated | r.truncated
         if done.any():
             sim.reset(np.nonzero(done)[0])
-    return _cpu_rate(step, batch, seconds)
+    return step
 
 
-def bench_raw(batch: int, seconds: float) -> float:
+def raw_stepper(batch: int):
     from mujoco import batch as mjbatch
 
     from icwm_mj.envs import make
@@ -66,10 +77,10 @@ def bench_raw(batch: int, seconds: float) -> float:
         ctrl[...] = actions[k[0] % 64]
         raw.step(nstep=2)
         k[0] += 1
-    return _cpu_rate(step, batch, seconds)
+    return step
 
 
-def bench_vmas(batch: int, seconds: float) -> float | None:
+def vmas_stepper(batch: int):
     try:
         import torch
         import vmas
@@ -86,20 +97,23 @@ def bench_vmas(batch: int, seconds: float) -> float | None:
     def step() -> None:
         env.step(actions[k[0] % 64])
         k[0] += 1
-    return _cpu_rate(step, batch, seconds)
+    return step
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short timings (< 1 minute in all)")
     args = ap.parse_args()
-    seconds = 1.0 if args.quick else 4.0
+    seconds, rounds = (1.5, 3) if args.quick else (10.0, 7)
     rows = []
     print(f"{'batch':>6} {'ours':>12} {'raw mj_step':>12} {'ours/raw':>9} {'vmas':>12} {'ours/vmas':>10}   (env-steps per CPU-s)")
     for batch in (1, 32, 256):
-        ours = bench_ours(batch, seconds)
-        raw = bench_raw(batch, seconds)
-        vm = bench_vmas(batch, seconds)
+        steppers = {"ours": ours_stepper(batch), "raw": raw_stepper(batch)}
+        vmas_step = vmas_stepper(batch)
+        if vmas_step is not None:
+            steppers["vmas"] = vmas_step
+        rate = interleaved(steppers, batch, seconds, rounds)
+        ours, raw, vm = rate["ours"], rate["raw"], rate.get("vmas")
         vm_s = f"{vm:12.0f} {ours / vm:10.2f}" if vm else f"{'n/a':>12} {'n/a':>10}"
         print(f"{batch:6d} {ours:12.0f} {raw:12.0f} {ours / raw:9.2f} {vm_s}")
         rows.append({"name": f"navigation2 batch{batch} vs raw mj_step", "ours": ours, "baseline": raw,
