@@ -160,7 +160,8 @@ class Sim:
     # ------------------------------------------------------------------ public API
     @property
     def obs_dim(self) -> int:
-        return int(self.observations(self.state()).shape[-1])
+        # from the noiseless state: a shape query must not draw observation noise from self.rng
+        return int(self.observations(self.true_state()).shape[-1])
 
     def positions(self) -> np.ndarray:
         """(B, n_agents, 2) agent centres (a copy)."""
