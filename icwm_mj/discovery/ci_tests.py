@@ -87,6 +87,26 @@ class CITest:
         if todo:
             self._evaluate(todo, keys)
 
+    def run_many(self, tests: Sequence[tuple[int, int, Sequence[int]]]) -> list[tuple[float, float]]:
+        """``run`` for many tests, in order; the uncached ones are evaluated in batches."""
+        keys = []
+        todo, todo_keys, seen = [], [], set()
+        cache = self._cache
+        for x, y, z in tests:
+            key, zc = self._key(x, y, z)
+            keys.append(key)
+            if key in cache or key in seen:
+                continue
+            seen.add(key)
+            todo.append((x, y, zc))
+            todo_keys.append(key)
+            if len(todo) == _PREFETCH_BATCH:
+                self._evaluate(todo, todo_keys)
+                todo, todo_keys, seen = [], [], set()
+        if todo:
+            self._evaluate(todo, todo_keys)
+        return [cache[k] for k in keys]
+
     # -- internals -----------------------------------------------------------------------
     @staticmethod
     def _key(x: int, y: int, z: Sequence[int]) -> tuple[tuple, tuple[int, ...]]:
@@ -278,7 +298,7 @@ def _t_pvalues(vals: np.ndarray, dof: int) -> np.ndarray:
     exact = np.abs(np.abs(vals) - 1.0) <= sys.float_info.min
     with np.errstate(divide="ignore", invalid="ignore"):
         tval = vals * np.sqrt(dof / (1.0 - vals * vals))
-    p = stats.t.sf(np.abs(tval), dof) * 2
+    p = special.stdtr(dof, -np.abs(tval)) * 2  # = stats.t.sf(|t|, dof) * 2, without its overhead
     p[exact] = 0.0
     return p
 

@@ -32,6 +32,7 @@ __all__ = ["pcmciplus", "lagged_pc"]
 Node = tuple[int, int]  # (variable, -lag), tigramite's convention
 _VALID_TYPES = ("o-o", "o?o", "-->", "-?>", "<--", "<?-")
 _PREFETCH_CAP = 512
+_COLLIDER_BATCH = 8192  # collider-phase tests evaluated per batch
 
 
 def _reverse_link(link: str) -> str:
@@ -93,10 +94,16 @@ class _Engine:
 
     def run_test(self, x: Node, y: Node, z: Sequence[Node], alpha: float):
         val, pval = self.ci.run(*self._spec(x, y, z))
-        self._calls += 1
-        if self._calls % 256 == 0:
-            self.bar.update(256)
+        self.count(1)
         return val, pval, pval <= alpha
+
+    def count(self, n: int):
+        """Advance the progress bar by n tests (in steps of 256, to keep it cheap)."""
+        before = self._calls
+        self._calls += n
+        step = self._calls // 256 - before // 256
+        if step:
+            self.bar.update(256 * step)
 
     def prefetch(self, specs):
         self.ci.prefetch(self._spec(x, y, z) for x, y, z in specs)
@@ -292,15 +299,23 @@ class _Engine:
                 break
             self.bar.set_description(f"skeleton, |S|={p}")
             conds_of = {}
-            specs = []
+            tested, specs = [], []
             for i, j, abstau in pairs:
                 conds = list(itertools.combinations(
                     [(k, tk) for (k, tk) in adjt[j] if not (k == i and tk == -abstau)], p))
                 conds_of[(i, j, abstau)] = conds
                 if conds and graph[i, j, abstau][1] != "-":
+                    tested.append((i, j, abstau))
                     specs.append(((i, -abstau), (j, 0),
                                   self.conditions(i, abstau, j, conds[0], *ctx)))
-            self.prefetch(specs)
+            # Batch the first condition set of every pair, then (speculatively, in one more
+            # batch) the next ones of the pairs the first set did not separate.
+            first = self.ci.run_many([self._spec(*spec) for spec in specs])
+            cap = int(min(_PREFETCH_CAP, max_combinations))
+            self.prefetch(
+                ((i, -abstau), (j, 0), self.conditions(i, abstau, j, S, *ctx))
+                for (i, j, abstau), (_, pval) in zip(tested, first) if pval <= pc_alpha
+                for S in conds_of[(i, j, abstau)][1:1 + cap])
             for i, j, abstau in pairs:
                 if graph[i, j, abstau] == "":
                     continue
@@ -308,9 +323,9 @@ class _Engine:
                 for q, S in enumerate(conds):
                     if q > max_combinations:
                         break
-                    if q == 1 and graph[i, j, abstau][1] != "-":
+                    if q > cap and q % cap == 1 and graph[i, j, abstau][1] != "-":
                         self.prefetch(((i, -abstau), (j, 0), self.conditions(i, abstau, j, s, *ctx))
-                                      for s in conds[1:1 + _PREFETCH_CAP])
+                                      for s in conds[q:q + cap])
                     val, pval, dependent = self.pcalg_test(graph, i, abstau, j, S, ctx, pc_alpha)
                     key = (i, -abstau)
                     val_min[j][key] = min(np.abs(val), val_min[j].get(key))
@@ -367,20 +382,13 @@ class _Engine:
 
             adjt = self.adj(graph, contemp=contemp_mode)
             self.bar.set_description("collider phase")
-            for t in triples:
+            # The tests of different triples are independent (the graph is not changed until
+            # all triples are decided), so they are evaluated in batches across triples.
+            batch, n_batch = [], 0
+
+            def decide(t, subs, results):
                 (i, tau), k, j = t
-                subs = subsets([(l, tl) for (l, tl) in adjt[j] if not (l == i and tau == tl)])
-                if tau == 0:
-                    subs += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
-                subs = list(dict.fromkeys(subs))  # dedupe (ordered) subsets, as tigramite
-                # graph[i, j, |tau|] is '' for an unshielded triple, so every subset is tested
-                self.prefetch(((i, tau), (j, 0), self.conditions(i, abs(tau), j, S, *ctx))
-                              for S in subs)
-                seps = []
-                for S in subs:
-                    _, _, dependent = self.pcalg_test(graph, i, abs(tau), j, S, ctx, pc_alpha)
-                    if not dependent:
-                        seps.append(S)
+                seps = [S for S, (_, pval) in zip(subs, results) if not pval <= pc_alpha]
                 if seps:
                     fraction = np.sum([(k, 0) in S for S in seps]) / float(len(seps))
                 if rule == "conservative":
@@ -404,6 +412,37 @@ class _Engine:
                         sepsets[((j, tau), i)].append((k, 0))
                 else:
                     ambiguous.append(t)
+
+            def flush():
+                results = self.ci.run_many([spec for *_, specs in batch for spec in specs])
+                start = 0
+                for t, subs, specs in batch:
+                    decide(t, subs, results[start:start + len(specs)])
+                    start += len(specs)
+                self.count(len(results))
+                batch.clear()
+
+            for t in triples:
+                (i, tau), k, j = t
+                subs = subsets([(l, tl) for (l, tl) in adjt[j] if not (l == i and tau == tl)])
+                if tau == 0:
+                    subs += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
+                subs = list(dict.fromkeys(subs))  # dedupe (ordered) subsets, as tigramite
+                # graph[i, j, |tau|] is '' for an unshielded triple, so every subset is tested
+                # conditions(i, |tau|, j, S) = S + the MCI parents not in S, as columns
+                col = self._col
+                x, y = col[(i, tau)], col[(j, 0)]
+                base = [col[n] for n in self.conditions(i, abs(tau), j, (), *ctx)]
+                specs = []
+                for S in subs:
+                    zs = [col[n] for n in S]
+                    specs.append((x, y, zs + [c for c in base if c not in zs]))
+                batch.append((t, subs, specs))
+                n_batch += len(specs)
+                if n_batch >= _COLLIDER_BATCH:
+                    flush()
+                    n_batch = 0
+            flush()
         oriented = []
         for (i, tau), k, j in v_structures:
             if (k, j) not in oriented and (j, k) not in oriented:
