@@ -83,7 +83,8 @@ class Sim:
         self.B = batch
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        self.model, self.xml = build_model(layout, self.physics())
+        # the lidar is computed here, so the stepping model leaves out the visual ray sites
+        self.model, self.xml = build_model(layout, self.physics(), rig=False)
         self.sim = mjbatch.Batch(self.model, batch, nthread=nthread)
         self.qpos = self.sim.bind("qpos")
         self.qvel = self.sim.bind("qvel")

@@ -6,7 +6,14 @@ coordinates) and motors ``agent{i}/fx``, ``agent{i}/fy``; with ``Physics.heading
 bodies ``goal{i}/body`` (their position is simulator state), built only for layouts with goals or
 a goal region; walls are static boxes ``wall_{name}/geom``; doors are bodies ``door_{name}/body``
 on a slide joint ``door_{name}/slide`` along their ``open_axis`` (qpos 0 = closed); lidar rays
-are sites ``agent{i}/lidar{k:02d}/ray`` whose z-axis is the ray direction.
+are sites ``agent{i}/lidar{k:02d}/ray`` whose z-axis is the ray direction (a visual rig: the
+simulator computes the lidar itself, so it compiles its model with ``rig=False``).
+
+A wall that closes a whole side of a bounded arena (flush with ``bounds``, covering every place an
+agent can reach along that side) is enforced as a joint limit on the agents' slide joints, and its
+box stays as a non-colliding visual. For a frictionless sphere this is the same constraint as the
+box contact (the same soft-constraint parameters; trajectories agree to 1e-14, see
+``tests/scenes/test_builder.py``) and skips the sphere-box collision tests of every step.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from icwm_mj.io import atomic_write_text
 from icwm_mj.scenes.layout import Layout
@@ -56,17 +64,58 @@ def template(name: str) -> mujoco.MjSpec:
     return mujoco.MjSpec.from_file(str(ASSETS / f"{name}.xml"))
 
 
-def build_spec(layout: Layout, physics: Physics) -> mujoco.MjSpec:
-    """Compose the scene of ``layout`` (walls, agents, goals, lidar rigs) as an ``MjSpec``."""
+def boundary_limits(layout: Layout) -> tuple[dict[str, tuple[float, float]], set[int]]:
+    """Joint ranges of an agent centre implied by the walls that close whole sides of the arena.
+
+    Returns ``({"x": (lo, hi), "y": (lo, hi)}, indices of those walls)``; empty when the layout
+    wraps or its reachable space touches ``bounds`` (an open side). A wall qualifies for a side
+    when it is flush with ``bounds`` there and spans the reachable centres along that side
+    widened by the agent radius, so an agent can only ever touch its inner face.
+    """
+    if layout.transition != "bounded":
+        return {}, set()
+    xs, ys, reach = layout.reachable_grid()
+    if not reach.any() or reach[0].any() or reach[-1].any() or reach[:, 0].any() or reach[:, -1].any():
+        return {}, set()
+    res2 = (xs[1] - xs[0]) / 2 if xs.size > 1 else 0.0
+    cols, rows = np.nonzero(reach.any(axis=0))[0], np.nonzero(reach.any(axis=1))[0]
+    span = {"x": (xs[cols[0]] - res2, xs[cols[-1]] + res2), "y": (ys[rows[0]] - res2, ys[rows[-1]] + res2)}
+    r, eps = layout.agent_radius, 1e-9
+    limits = {"x": [-np.inf, np.inf], "y": [-np.inf, np.inf]}
+    used = set()
+    for k, w in enumerate(layout.walls):
+        for axis, a, other in (("x", 0, "y"), ("y", 1, "x")):
+            b = 1 - a
+            covers = w.lo[b] <= span[other][0] - r + eps and w.hi[b] >= span[other][1] + r - eps
+            if not covers:
+                continue
+            if w.lo[a] <= layout.bounds.lo[a] + eps:          # closes the low side of this axis
+                limits[axis][0] = max(limits[axis][0], w.hi[a] + r)
+                used.add(k)
+            elif w.hi[a] >= layout.bounds.hi[a] - eps:        # closes the high side
+                limits[axis][1] = min(limits[axis][1], w.lo[a] - r)
+                used.add(k)
+    return {axis: (float(lo), float(hi)) for axis, (lo, hi) in limits.items()
+            if np.isfinite(lo) or np.isfinite(hi)}, used
+
+
+def build_spec(layout: Layout, physics: Physics, *, rig: bool = True) -> mujoco.MjSpec:
+    """Compose the scene of ``layout`` (walls, agents, goals, lidar rigs) as an ``MjSpec``.
+
+    ``rig=False`` leaves out the lidar rigs' visual sites (the simulator's stepping model).
+    """
     spec = template("arena")
     spec.modelname = f"{layout.env}_{layout.name}".replace("+", "_")
     spec.option.timestep = physics.timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{physics.integrator.upper()}")
     world = spec.worldbody
+    limits, boundary = boundary_limits(layout)
     for i, w in enumerate(layout.walls):
         (cx, cy), (hx, hy) = w.center, w.half
         wall = template("wall")
         wall.geom("geom").size = [hx, hy, WALL_HEIGHT / 2]
+        if i in boundary:
+            wall.geom("geom").contype = wall.geom("geom").conaffinity = 0
         spec.attach(wall, prefix=f"wall_{w.name or i}/", frame=world.add_frame(pos=[cx, cy, WALL_HEIGHT / 2]))
     for d in layout.doors:
         (cx, cy), (hx, hy) = d.center, d.half
@@ -88,8 +137,12 @@ def build_spec(layout: Layout, physics: Physics) -> mujoco.MjSpec:
         for act in agent.actuators:
             limit = physics.torque_limit if act.name == "tau" else physics.force_limit
             act.ctrlrange = [-limit, limit]
+        for axis, (lo, hi) in limits.items():
+            joint = agent.joint(axis)
+            joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            joint.range = [max(lo, -1e10), min(hi, 1e10)]
         body = agent.body("body")
-        for k in range(physics.lidar_rays):
+        for k in range(physics.lidar_rays if rig else 0):
             theta = 2 * math.pi * k / physics.lidar_rays
             ray = template("lidar")
             ray.site("ray").size = [0.003, physics.lidar_range / 2, 0]
@@ -105,9 +158,9 @@ def build_spec(layout: Layout, physics: Physics) -> mujoco.MjSpec:
     return spec
 
 
-def build_model(layout: Layout, physics: Physics) -> tuple[mujoco.MjModel, str]:
+def build_model(layout: Layout, physics: Physics, *, rig: bool = True) -> tuple[mujoco.MjModel, str]:
     """Compile the scene; returns the model and its MJCF text."""
-    spec = build_spec(layout, physics)
+    spec = build_spec(layout, physics, rig=rig)
     model = spec.compile()
     return model, spec.to_xml()
 

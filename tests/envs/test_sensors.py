@@ -2,13 +2,15 @@ import mujoco
 import numpy as np
 
 from icwm_mj.envs import make
+from icwm_mj.scenes.builder import build_model
 
 
 def test_lidar_equals_mujoco_rays_against_other_agents():
     """Our vectorised lidar = mujoco.mj_ray from the agent centre along each rig site's z-axis,
     with flg_static=0 (walls skipped)."""
     sim = make("navigation", n_agents=4, batch=1, seed=0)
-    m = sim.model
+    m, _ = build_model(sim.layout, sim.physics())   # the scene with its lidar rig sites
+    assert m.nq == sim.model.nq and sim.model.nsite < m.nsite
     data = mujoco.MjData(m)
     rng = np.random.default_rng(1)
     checked_hits = 0

@@ -3,7 +3,7 @@ import re
 import mujoco
 import numpy as np
 
-from icwm_mj.scenes.builder import Physics, build_model
+from icwm_mj.scenes.builder import Physics, boundary_limits, build_model, build_spec
 from icwm_mj.scenes.defaults import give_way, navigation
 
 
@@ -39,3 +39,43 @@ def test_lidar_rays_point_every_30_degrees():
     for k in (0, 3, 7):
         z = data.site_xmat[model.site(f"agent0/lidar{k:02d}/ray").id].reshape(3, 3)[:, 2]
         assert np.allclose(z[:2], [np.cos(k * np.pi / 6), np.sin(k * np.pi / 6)], atol=1e-12)
+
+
+def test_closed_arena_sides_become_joint_limits():
+    limits, walls = boundary_limits(navigation(2))
+    assert limits == {"x": (-1.0, 1.0), "y": (-1.0, 1.0)} and walls == {0, 1, 2, 3}
+    limits, walls = boundary_limits(give_way())          # only the floor spans the corridor
+    assert walls == {0} and np.isclose(limits["y"][0], -0.2 + 0.16)
+    lay = navigation(2)
+    open_north = lay.replace(walls=tuple(w for w in lay.walls if w.name != "north"))
+    assert boundary_limits(open_north) == ({}, set())   # agents could leave: keep the boxes
+
+
+def test_joint_limits_reproduce_the_box_wall_contacts():
+    """Agents pushed into the walls and corners for 3000 steps: the joint-limit scene and the
+    same scene with colliding boxes (and no limits) agree to round-off."""
+    spec = build_spec(navigation(2), Physics(0.05))
+    fast = spec.compile()
+    for g in spec.geoms:
+        if g.name.startswith("wall_"):
+            g.contype = g.conaffinity = 1
+    for j in spec.joints:
+        j.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+    boxes = spec.compile()
+    assert fast.jnt_limited.all() and not boxes.jnt_limited.any()
+    datas = [mujoco.MjData(m) for m in (fast, boxes)]
+    rng = np.random.default_rng(1)
+    worst, deepest = 0.0, 0.0
+    for d in datas:
+        d.qpos[:] = [0.8, 0.9, 0.75, -0.9]
+    for t in range(3000):
+        push = np.array([1, 1, 1, -1]) * (0.6 if (t // 100) % 2 == 0 else -0.6)
+        u = np.clip(rng.uniform(-1, 1, 4) + push, -1, 1)
+        for m, d in zip((fast, boxes), datas):
+            d.qvel[:] *= 0.75
+            d.ctrl[:] = u
+            mujoco.mj_step(m, d, nstep=2)
+        worst = max(worst, float(np.abs(datas[0].qpos - datas[1].qpos).max()))
+        deepest = max(deepest, float(np.abs(datas[1].qpos).max()))
+    assert deepest > 1.0          # the walls were hit (soft contacts let centres pass 1 slightly)
+    assert worst < 1e-10
