@@ -1,7 +1,8 @@
 """PCMCI+ speed and memory: ours (icwm_mj.discovery) against tigramite 5.2 on the same data.
 
-Every run is its own subprocess (fresh interpreter, peak RSS from ``resource``); ours and
-tigramite alternate per case, and the graphs, p- and val-matrices are compared.
+Every run is its own subprocess (fresh interpreter, BLAS at one thread, peak RSS from
+``resource``); ours and tigramite alternate per case, and the graphs, p- and val-matrices are
+compared. Our runs under a second are repeated three times and the median is reported.
 
     python benchmarks/discovery.py            # full: (12,30k) (14,84k) (40,5k) x 2 CI tests,
                                               # ours alone at (40,300k), navigation-sized
@@ -138,6 +139,16 @@ def spawn(which: str, case: dict, out: str, timeout: float | None) -> dict | Non
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def ours(case: dict, out: str) -> dict:
+    """Our run; one under a second is repeated twice more and the median taken (at tens of
+    milliseconds one run's wall time is mostly scheduler noise)."""
+    runs = [spawn("ours", case, out, None)]
+    if runs[0]["wall"] < 1.0:
+        runs += [spawn("ours", case, out, None) for _ in range(2)]
+    runs.sort(key=lambda r: r["wall"])
+    return runs[len(runs) // 2]
+
+
 def label(case: dict) -> str:
     if case["kind"] == "var":
         return f"{case['test']} (N={case['N']}, T={case['T']})"
@@ -177,7 +188,7 @@ def main() -> None:
     print("-" * len(header))
     with tempfile.TemporaryDirectory() as tmp:
         for case in side:
-            a = spawn("ours", case, f"{tmp}/ours.npz", None)
+            a = ours(case, f"{tmp}/ours.npz")
             b = spawn("tigramite", case, f"{tmp}/tig.npz", args.baseline_timeout)
             name = label(case)
             if b is None:
@@ -197,7 +208,7 @@ def main() -> None:
                          "baseline": b["peak_mb"], "ratio": b["peak_mb"] / a["peak_mb"],
                          "unit": "MB"})
         for case in alone:
-            a = spawn("ours", case, f"{tmp}/ours.npz", None)
+            a = ours(case, f"{tmp}/ours.npz")
             name = label(case)
             est = REFERENCE_ESTIMATE_S.get(case["test"]) if case.get("N") == 40 and \
                 case.get("T") == 300000 else None

@@ -76,16 +76,18 @@ class _Engine:
     def __init__(self, ci: CITest, n_vars: int, progress: bool):
         self.ci = ci
         self.N = n_vars
+        # no tqdm object at all without progress: creating one starts its monitor thread
         self.bar = tqdm(desc="discovery", unit=" tests", delay=1.0, mininterval=1.0,
-                        disable=not progress, leave=False)
+                        leave=False) if progress else None
         self._calls = 0
         # node (var, -lag) -> column lag * N + var of the lagged design
         self._col = {(v, -lag): lag * n_vars + v
                      for lag in range(ci.samples.n_lags) for v in range(n_vars)}
 
     def close(self):
-        self.bar.update(self._calls % 256)
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.update(self._calls % 256)
+            self.bar.close()
 
     # -- CI tests on nodes ---------------------------------------------------------------
     def _spec(self, x: Node, y: Node, z: Sequence[Node]):
@@ -97,12 +99,16 @@ class _Engine:
         self.count(1)
         return val, pval, pval <= alpha
 
+    def describe(self, phase: str):
+        if self.bar is not None:
+            self.bar.set_description(phase)
+
     def count(self, n: int):
         """Advance the progress bar by n tests (in steps of 256, to keep it cheap)."""
         before = self._calls
         self._calls += n
         step = self._calls // 256 - before // 256
-        if step:
+        if step and self.bar is not None:
             self.bar.update(256 * step)
 
     def prefetch(self, specs):
@@ -175,7 +181,7 @@ class _Engine:
             pval_max[j] = {p: None for p in parents[j]}
             val_dict[j] = {p: None for p in parents[j]}
         active = set(range(N))
-        self.bar.set_description("PCMCI+ step 1 (PC1)")
+        self.describe("PCMCI+ step 1 (PC1)")
         for conds_dim in range(max_conds_dim + 1):
             active = {j for j in active if len(parents[j]) - 1 >= conds_dim}
             if not active:
@@ -297,7 +303,7 @@ class _Engine:
             pairs = self.remaining_pairs(graph, adjt, tau_min, tau_max, p)
             if not pairs or p > max_conds_dim:
                 break
-            self.bar.set_description(f"skeleton, |S|={p}")
+            self.describe(f"skeleton, |S|={p}")
             conds_of = {}
             tested, specs = [], []
             for i, j, abstau in pairs:
@@ -381,7 +387,7 @@ class _Engine:
                 return list(out)
 
             adjt = self.adj(graph, contemp=contemp_mode)
-            self.bar.set_description("collider phase")
+            self.describe("collider phase")
             # The tests of different triples are independent (the graph is not changed until
             # all triples are decided), so they are evaluated in batches across triples.
             batch, n_batch = [], 0
