@@ -94,6 +94,7 @@ class Sim:
         m = self.model
         self._qx = np.array([[m.jnt_qposadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
         self._vx = np.array([[m.jnt_dofadr[m.joint(f"agent{i}/{a}").id] for a in "xy"] for i in range(self.n_agents)])
+        self._q_slice, self._v_slice = self._contiguous(self._qx), self._contiguous(self._vx)
         self._act = np.array([[m.actuator(f"agent{i}/f{a}").id for a in "xy"] for i in range(self.n_agents)])
         # goals are optional (two_door has none): goals() is then (B, 0, 2)
         has_goals = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "goal0/body") >= 0
@@ -166,17 +167,22 @@ class Sim:
 
     def positions(self) -> np.ndarray:
         """(B, n_agents, 2) agent centres (a copy)."""
-        return self._gather(self.qpos, self._qx)
+        return self._gather(self.qpos, self._qx, self._q_slice)
 
     def velocities(self) -> np.ndarray:
         """(B, n_agents, 2) agent velocities (a copy)."""
-        return self._gather(self.qvel, self._vx)
+        return self._gather(self.qvel, self._vx, self._v_slice)
 
     @staticmethod
-    def _gather(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def _contiguous(cols: np.ndarray) -> slice | None:
+        """The slice covering ``cols`` (row-major) when they are consecutive, else None."""
         flat = cols.ravel()
-        if (np.diff(flat) == 1).all():  # contiguous joints: a slice copy beats fancy indexing
-            return rows[:, flat[0]:flat[-1] + 1].reshape(rows.shape[0], *cols.shape).copy()
+        return slice(int(flat[0]), int(flat[-1]) + 1) if (np.diff(flat) == 1).all() else None
+
+    @staticmethod
+    def _gather(rows: np.ndarray, cols: np.ndarray, cut: slice | None) -> np.ndarray:
+        if cut is not None:  # contiguous joints: a slice copy beats fancy indexing
+            return rows[:, cut].reshape(rows.shape[0], *cols.shape).copy()
         return rows[:, cols]
 
     def goals(self) -> np.ndarray:
@@ -330,6 +336,8 @@ class Sim:
 
     def _check_physics(self) -> None:
         warn = self.sim.warning[..., 0]
+        if np.array_equal(warn, self._warn) and np.isfinite(self.sim.state).all():
+            return                                    # the common case, in two cheap reductions
         new = np.nonzero((warn > self._warn).any(axis=1))[0]
         self._warn = warn.copy()
         finite = np.isfinite(self.sim.state).all(axis=1)

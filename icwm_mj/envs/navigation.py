@@ -122,10 +122,10 @@ class Navigation(Sim):
         dist = np.sqrt((diff * diff).sum(-1))
         shaping = (self.prev_dist - dist).sum(axis=1, keepdims=True)
         self.prev_dist = dist
-        final = np.where((dist < GOAL_RADIUS).all(axis=1, keepdims=True), FINAL_REWARD, 0.0)
+        final = FINAL_REWARD * (dist < GOAL_RADIUS).all(axis=1, keepdims=True)
         rel = pos[:, self._src] - pos[:, self._dst]                     # ordered pairs i != j
-        gap = np.sqrt((rel * rel).sum(-1)) - 2 * self.layout.agent_radius
-        hits = (gap <= COLLISION_GAP).reshape(self.B, self.n_agents, self.n_agents - 1).sum(axis=2)
+        touch = (2 * self.layout.agent_radius + COLLISION_GAP) ** 2     # surface gap <= 0.005
+        hits = ((rel * rel).sum(-1) <= touch).reshape(self.B, self.n_agents, self.n_agents - 1).sum(axis=2)
         return shaping + final + COLLISION_PENALTY * hits
 
     def _terminated(self) -> np.ndarray:

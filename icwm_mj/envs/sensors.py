@@ -31,11 +31,17 @@ def lidar(positions: np.ndarray, radius: float, directions: np.ndarray, max_rang
     B, n, _ = positions.shape
     src, dst = np.nonzero(~np.eye(n, dtype=bool))                        # pairs i != j, grouped by i
     rel = positions[:, src] - positions[:, dst]                          # (B, pairs, 2): p_i - p_j
-    b = rel[..., :1] * directions[:, 0] + rel[..., 1:] * directions[:, 1]  # (B, pairs, rays)
-    c = (rel * rel).sum(-1, keepdims=True) - radius * radius
-    disc = b * b - c
-    root = np.sqrt(np.maximum(disc, 0.0))
-    t = -b - root
-    t = np.where(t >= 0, t, root - b)                                    # inside a sphere: exit point
-    t[(disc < 0) | (t < 0)] = np.inf
-    return np.minimum(t.reshape(B, n, n - 1, -1).min(axis=2), max_range)
+    d2 = (rel * rel).sum(-1)
+    out = np.full((B, src.size, directions.shape[0]), float(max_range))
+    # a ray reaches sphere j within max_range only if j's centre is closer than max_range + r
+    near = np.nonzero(d2 < (max_range + radius) ** 2)
+    if near[0].size:
+        rel = rel[near]                                                  # (K, 2)
+        b = rel @ directions.T                                           # (K, rays)
+        disc = b * b - (d2[near] - radius * radius)[:, None]
+        root = np.sqrt(np.maximum(disc, 0.0))
+        t = -b - root
+        t = np.where(t >= 0, t, root - b)                                # inside a sphere: exit point
+        t[(disc < 0) | (t < 0)] = np.inf
+        out[near] = np.minimum(t, max_range)
+    return out.reshape(B, n, n - 1, -1).min(axis=2)
