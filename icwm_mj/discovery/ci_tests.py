@@ -73,39 +73,14 @@ class CITest:
         return hit
 
     def prefetch(self, tests: Iterable[tuple[int, int, Sequence[int]]]) -> None:
-        todo, keys, seen = [], [], set()
-        for x, y, z in tests:
-            key, zc = self._key(x, y, z)
-            if key in self._cache or key in seen:
-                continue
-            seen.add(key)
-            todo.append((x, y, zc))
-            keys.append(key)
-            if len(todo) == _PREFETCH_BATCH:  # bounded memory for huge phases
-                self._evaluate(todo, keys)
-                todo, keys, seen = [], [], set()
-        if todo:
-            self._evaluate(todo, keys)
+        """Evaluate the uncached ones among ``tests`` in batches."""
+        self._fill(tests, None)
 
     def run_many(self, tests: Sequence[tuple[int, int, Sequence[int]]]) -> list[tuple[float, float]]:
         """``run`` for many tests, in order; the uncached ones are evaluated in batches."""
-        keys = []
-        todo, todo_keys, seen = [], [], set()
-        cache = self._cache
-        for x, y, z in tests:
-            key, zc = self._key(x, y, z)
-            keys.append(key)
-            if key in cache or key in seen:
-                continue
-            seen.add(key)
-            todo.append((x, y, zc))
-            todo_keys.append(key)
-            if len(todo) == _PREFETCH_BATCH:
-                self._evaluate(todo, todo_keys)
-                todo, todo_keys, seen = [], [], set()
-        if todo:
-            self._evaluate(todo, todo_keys)
-        return [cache[k] for k in keys]
+        keys: list[tuple] = []
+        self._fill(tests, keys)
+        return [self._cache[k] for k in keys]
 
     # -- internals -----------------------------------------------------------------------
     @staticmethod
@@ -117,6 +92,25 @@ class CITest:
             zc = tuple(dict.fromkeys(c for c in zc if c != x and c != y))
             zs = frozenset(zc)
         return (x, y, zs) if x < y else (y, x, zs), zc
+
+    def _fill(self, tests: Iterable[tuple[int, int, Sequence[int]]], keys: list | None) -> None:
+        """Evaluate the uncached tests in batches of ``_PREFETCH_BATCH`` (bounded memory for
+        huge phases); append every test's cache key to ``keys`` when given."""
+        todo, todo_keys, seen = [], [], set()
+        for x, y, z in tests:
+            key, zc = self._key(x, y, z)
+            if keys is not None:
+                keys.append(key)
+            if key in self._cache or key in seen:
+                continue
+            seen.add(key)
+            todo.append((x, y, zc))
+            todo_keys.append(key)
+            if len(todo) == _PREFETCH_BATCH:
+                self._evaluate(todo, todo_keys)
+                todo, todo_keys, seen = [], [], set()
+        if todo:
+            self._evaluate(todo, todo_keys)
 
     def _sample_set(self, key: bytes) -> SampleSet:
         s = self._sets.get(key)

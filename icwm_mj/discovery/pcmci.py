@@ -259,20 +259,29 @@ class _Engine:
         return pairs
 
     # -- MCI conditions and tests of the PC phases (tigramite _run_pcalg_test) --------------
-    def conditions(self, i, abstau, j, S, lagged_parents, max_conds_py, max_conds_px,
-                   max_conds_px_lagged) -> list[Node]:
-        if lagged_parents is not None:
-            conds_y = lagged_parents[j][:max_conds_py]
-            if abstau == 0 or max_conds_px_lagged is None:
-                conds_x = lagged_parents[i][:max_conds_px]
-            else:
-                conds_x = lagged_parents[i][:max_conds_px_lagged]
+    def mci_parents(self, i, abstau, j, lagged_parents, max_conds_py, max_conds_px,
+                    max_conds_px_lagged) -> list[Node]:
+        """The MCI conditions of x_i(t-abstau) -> x_j(t) beyond S: Y's lagged parents (without
+        X), then X's lagged parents shifted by abstau (without those already listed)."""
+        if lagged_parents is None:
+            return []
+        conds_y = lagged_parents[j][:max_conds_py]
+        if abstau == 0 or max_conds_px_lagged is None:
+            conds_x = lagged_parents[i][:max_conds_px]
         else:
-            conds_y = conds_x = []
-        z = list(S)
-        z += [node for node in conds_y if node != (i, -abstau) and node not in z]
+            conds_x = lagged_parents[i][:max_conds_px_lagged]
+        z = [node for node in conds_y if node != (i, -abstau)]
         z += [node for node in ((k, -abstau + kt) for k, kt in conds_x) if node not in z]
         return z
+
+    @staticmethod
+    def with_parents(S, parents: list) -> list:
+        """Conditions S followed by the MCI parents not in S (tigramite's order)."""
+        z = list(S)
+        return z + [node for node in parents if node not in z]
+
+    def conditions(self, i, abstau, j, S, *ctx) -> list[Node]:
+        return self.with_parents(S, self.mci_parents(i, abstau, j, *ctx))
 
     def pcalg_test(self, graph, i, abstau, j, S, ctx, alpha):
         z = self.conditions(i, abstau, j, S, *ctx)
@@ -435,14 +444,8 @@ class _Engine:
                     subs += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
                 subs = list(dict.fromkeys(subs))  # dedupe (ordered) subsets, as tigramite
                 # graph[i, j, |tau|] is '' for an unshielded triple, so every subset is tested
-                # conditions(i, |tau|, j, S) = S + the MCI parents not in S, as columns
-                col = self._col
-                x, y = col[(i, tau)], col[(j, 0)]
-                base = [col[n] for n in self.conditions(i, abs(tau), j, (), *ctx)]
-                specs = []
-                for S in subs:
-                    zs = [col[n] for n in S]
-                    specs.append((x, y, zs + [c for c in base if c not in zs]))
+                parents = self.mci_parents(i, abs(tau), j, *ctx)   # once per triple
+                specs = [self._spec((i, tau), (j, 0), self.with_parents(S, parents)) for S in subs]
                 batch.append((t, subs, specs))
                 n_batch += len(specs)
                 if n_batch >= _COLLIDER_BATCH:
