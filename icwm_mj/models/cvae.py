@@ -19,6 +19,7 @@ from torch import nn
 
 from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel
 from icwm_mj.models.ensemble import GroupedLinear, GroupedMLP
+from icwm_mj.models.gates import is_matrix
 
 
 class CVAECore(nn.Module):
@@ -28,7 +29,7 @@ class CVAECore(nn.Module):
                  noise: float, generators: list[torch.Generator]) -> None:
         super().__init__()
         self.d_s, self.noise = d_s, noise
-        matrix = gate is not None and gate.ndim == 2
+        matrix = is_matrix(gate)
         self.register_buffer("latent_gate", gate[:d_s] if gate is not None and not matrix else None)
         self.encoder = GroupedMLP(generators, 1, [d_s + d_a] + [hidden] * n_layers + [2 * d_s])
         self.w_z = GroupedLinear(generators, 1, d_s, d_s, weight_mask=gate[:d_s] if matrix else None)

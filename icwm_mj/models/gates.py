@@ -60,6 +60,17 @@ def prepare_mask(mask: np.ndarray | None, d_in: int, d_s: int, gate: str,
     return out.astype(np.float32)
 
 
+def is_matrix(gate: torch.Tensor | None) -> bool:
+    """Whether ``gate`` is an input x output matrix (each output sees only its own parents)."""
+    return gate is not None and gate.ndim == 2
+
+
+def output_groups(gate: torch.Tensor | None, d_s: int) -> tuple[int, int]:
+    """(networks per member, outputs per network): a matrix gate gives each of the d_s state
+    variables its own single-output network, any other gate one network for all d_s."""
+    return (d_s, 1) if is_matrix(gate) else (1, d_s)
+
+
 def apply_gate(x: torch.Tensor, gate: torch.Tensor | None) -> torch.Tensor:
     """Gate standardized inputs.
 

@@ -20,7 +20,7 @@ from torch import nn
 
 from icwm_mj.models.base import WorldModel
 from icwm_mj.models.ensemble import GroupedMLP, from_groups, to_groups
-from icwm_mj.models.gates import apply_gate
+from icwm_mj.models.gates import apply_gate, is_matrix, output_groups
 
 
 class MLPCore(nn.Module):
@@ -30,8 +30,7 @@ class MLPCore(nn.Module):
                  generators: list[torch.Generator]) -> None:
         super().__init__()
         self.n_members = len(generators)
-        self.m = d_s if gate is not None and gate.ndim == 2 else 1
-        out = 1 if self.m > 1 else d_s
+        self.m, out = output_groups(gate, d_s)
         self.register_buffer("gate", gate)
         self.mlp = GroupedMLP(generators, self.m, [d_in] + [hidden] * n_layers + [out])
 
@@ -43,7 +42,7 @@ class MLPCore(nn.Module):
 class _MLPWorldModel(WorldModel):
     def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
-        hidden = self.config.output_hidden if gate is not None and gate.ndim == 2 else self.config.hidden
+        hidden = self.config.output_hidden if is_matrix(gate) else self.config.hidden
         return MLPCore(d_s + d_a, d_s, hidden, self.config.n_hidden_layers, gate, generators)
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,7 @@ from icwm_mj.models.base import WorldModel
 from icwm_mj.models.data import Transitions
 from icwm_mj.models.ensemble import GroupedLSTMCell, GroupedMLP, from_groups, to_groups
 from icwm_mj.models.errors import DatasetError
-from icwm_mj.models.gates import apply_gate
+from icwm_mj.models.gates import apply_gate, output_groups
 
 
 class RecurrentCore(nn.Module):
@@ -27,8 +27,7 @@ class RecurrentCore(nn.Module):
                  generators: list[torch.Generator]) -> None:
         super().__init__()
         self.n_members = len(generators)
-        self.m = d_s if gate is not None and gate.ndim == 2 else 1
-        out = 1 if self.m > 1 else d_s
+        self.m, out = output_groups(gate, d_s)
         self.register_buffer("gate", gate)
         self.cell = GroupedLSTMCell(generators, self.m, d_in, hidden)
         self.head = GroupedMLP(generators, self.m, [hidden] * head_layers + [out])
