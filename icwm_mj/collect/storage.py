@@ -16,7 +16,8 @@ A transition cut short by the target cardinality is marked ``truncated``. Beside
 (the manifest) holds env, layout hash, observation mode, sigma, seeds, expert id, cardinality,
 the sha256 and size of the Arrow file, the state and action schemas and the producing config.
 Both are written atomically (data first, manifest last), so a manifest always describes a complete
-file; :func:`load_dataset` verifies size and hash before reading and refuses anything else.
+file. The manifest is self-hashed (:func:`icwm_mj.io.write_manifest`): :func:`load_dataset` refuses
+an edited manifest (naming the field), then verifies the file's size and hash before reading.
 
 In memory a :class:`Dataset` keeps flat frame arrays with episode offsets (ragged, no padding);
 :meth:`Dataset.padded` gives ``(episodes, steps, vars)`` arrays padded with NaN plus lengths.
@@ -25,7 +26,6 @@ In memory a :class:`Dataset` keeps flat frame arrays with episode offsets (ragge
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,21 +35,17 @@ import numpy as np
 import pyarrow as pa
 
 from icwm_mj.envs.schema import Schema
-from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file
+from icwm_mj.io import ManifestError, atomic_write_bytes, verify_data, write_manifest
+from icwm_mj.io import read_manifest as read_sealed
 
 FORMAT = "icwm-mj/collect-dataset"
 SCHEMA_VERSION = 1
 COMPRESSION = "zstd"
 
 
-class DatasetFileError(ValueError):
-    """A dataset file or manifest is missing, truncated, corrupt or inconsistent; names the path
-    and the offending field."""
-
-    def __init__(self, path: str | os.PathLike, field: str, message: str):
-        self.path = Path(path)
-        self.field = field
-        super().__init__(f"{self.path}: {field}: {message}")
+class DatasetFileError(ManifestError):
+    """A dataset file or manifest is missing, truncated, corrupt, edited or inconsistent; names
+    the path and the offending field."""
 
 
 @dataclass(frozen=True)
@@ -142,18 +138,30 @@ class Dataset:
         return Transitions(self.states[rows], self.actions[rows], self.states[rows + 1], ids,
                            self.schema.names, self.action_schema.names)
 
-    def pcmci_episodes(self, *, reward: bool = False) -> tuple[list[np.ndarray], list[str]]:
+    def pcmci_episodes(self, *, reward: bool = False, terminal: bool = False,
+                       missing: float = -99.0) -> tuple[list[np.ndarray], list[str]]:
         """Per-episode (T_e, N) arrays of [s_t, a_t (, mean reward r_t)] columns, t = 0..T_e-1,
         and the N column names: the input of :func:`icwm_mj.discovery.pcmciplus` (episodes are
-        pooled without links across their boundaries)."""
+        pooled without links across their boundaries).
+
+        ``terminal=True`` keeps each episode's last frame s_{T_e} (rows t = 0..T_e, shape
+        (T_e + 1, N)) with its action and reward columns set to ``missing`` (no action is taken
+        there): the transition into the terminal state (the door that ends a two_door episode,
+        the step that reaches a goal) is then part of discovery; pass ``missing`` as the
+        discovery's ``missing_flag``.
+        """
         names = list(self.schema.names) + list(self.action_schema.names) + (["reward"] if reward else [])
         out = []
         for e in range(self.n_episodes):
             a, b = int(self.offsets[e]), int(self.offsets[e + 1]) - 1
-            cols = [self.states[a:b], self.actions[a:b]]
+            end = b + 1 if terminal else b
+            cols = [self.states[a:end], self.actions[a:end]]
             if reward:
-                cols.append(self.rewards[a:b].mean(axis=1, keepdims=True))
-            out.append(np.concatenate(cols, axis=1))
+                cols.append(self.rewards[a:end].mean(axis=1, keepdims=True))
+            ep = np.concatenate(cols, axis=1)
+            if terminal:
+                ep[-1, len(self.schema):] = missing
+            out.append(ep)
         return out, names
 
 
@@ -207,25 +215,18 @@ def save_dataset(ds: Dataset, path: str | os.PathLike) -> dict[str, Any]:
         "action_schema": ds.action_schema.to_list(),
     })
     atomic_write_bytes(path, data)
-    atomic_write_text(manifest_path(path), json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-    return manifest
+    return write_manifest(manifest_path(path), manifest)   # self-hashed: any later edit is refused
 
 
 # ---------------------------------------------------------------------- reading
 def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
-    """The manifest of dataset ``path`` (``.arrow``), checked for format and version."""
+    """The manifest of dataset ``path`` (``.arrow``), verified against its self-hash (any edit
+    is refused naming the field) and checked for format and version."""
     mpath = manifest_path(path)
-    if not mpath.exists():
-        raise DatasetFileError(mpath, "manifest", "missing (the dataset was never completely written)")
     try:
-        manifest = json.loads(mpath.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetFileError(mpath, "manifest", f"not valid JSON ({exc})") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise DatasetFileError(mpath, "format", f"expected {FORMAT!r}, got {manifest.get('format') if isinstance(manifest, dict) else manifest!r}")
-    if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise DatasetFileError(mpath, "schema_version",
-                               f"file has {manifest.get('schema_version')!r}, this code reads {SCHEMA_VERSION}")
+        manifest = read_sealed(mpath, format=FORMAT, schema_version=SCHEMA_VERSION)
+    except ManifestError as exc:
+        raise DatasetFileError(exc.path, exc.field, exc.reason) from exc
     for key in ("bytes", "sha256", "state_schema", "action_schema", "episodes", "transitions", "n_agents", "obs_dim"):
         if key not in manifest:
             raise DatasetFileError(mpath, key, "missing from the manifest")
@@ -234,17 +235,10 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
 
 def verify_file(path: str | os.PathLike, manifest: dict[str, Any]) -> None:
     """Raise :class:`DatasetFileError` unless ``path`` has the manifest's size and sha256."""
-    path = Path(path)
-    if not path.exists():
-        raise DatasetFileError(path, "file", "missing (the manifest names it)")
-    size = path.stat().st_size
-    if size != manifest["bytes"]:
-        raise DatasetFileError(path, "bytes", f"file is {size} bytes, the manifest says {manifest['bytes']} "
-                                               f"(truncated or replaced)")
-    digest = sha256_file(path)
-    if digest != manifest["sha256"]:
-        raise DatasetFileError(path, "sha256", f"content hash {digest[:16]}... does not match the manifest's "
-                                                f"{manifest['sha256'][:16]}... (corrupt file)")
+    try:
+        verify_data(path, manifest["sha256"], manifest["bytes"])
+    except ManifestError as exc:
+        raise DatasetFileError(exc.path, exc.field, exc.reason) from exc
 
 
 def _column(table: pa.Table, name: str, width: int, path: Path) -> np.ndarray:

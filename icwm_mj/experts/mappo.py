@@ -1,12 +1,22 @@
 """MAPPO networks (the paper's table), the deterministic MAPPO expert, and its checkpoint format.
 
 Actor: decentralised, one ``MultiAgentMLP`` (centralized=False, share_params=False as the paper's
-table) mapping each agent's observation to the loc and scale of a TanhNormal on [-1, 1]^d.
+table) mapping each agent's observation to the parameters of its action distribution.
 Critic: centralised, ``MultiAgentMLP`` (centralized=True) over all agents' observations.
+
+Action heads (:class:`ActionHead`): every action dimension is continuous (a TanhNormal on
+[-1, 1], the loc and scale from torchrl's ``NormalParamExtractor``) except the env's binary
+dimensions (``BINARY_ACTIONS``: two_door's ``interact``), which are a Bernoulli whose outcome
+b in {0, 1} is sent to the env as ``2 b - 1`` in {-1, +1}. The env's action space stays the box
+[-1, 1]^d (the sigma-mixture's uniform random action is unchanged: a uniform interact is > 0,
+i.e. a toggle, half of the time); the head only restricts what the policy emits to the two values
+the env's rule distinguishes (``interact > 0`` toggles). MLP output layout per agent:
+``[loc (c), scale (c), logits (k)]`` for c continuous and k binary dimensions.
 
 pi_exp (the deterministic expert) is torchrl's deterministic sample of the TanhNormal,
 ``tanh(loc)``: the distribution's median (tanh is monotone), used because a TanhNormal has no
-closed-form mean. Training samples from the distribution; evaluation and collection use pi_exp.
+closed-form mean; for a binary dimension it is the Bernoulli's mode (``+1`` where logit > 0).
+Training samples from the distribution; evaluation and collection use pi_exp.
 
 A checkpoint folder holds ``policy.pt`` (``{"config": ..., "dims": ..., "actor": state_dict}``)
 and ``manifest.json`` (env, layout hash, frames, seed, evaluation score, training command,
@@ -16,7 +26,6 @@ sha256 of policy.pt).
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -30,7 +39,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
 from icwm_mj.envs.core import Sim
-from icwm_mj.io import sha256_file
+from icwm_mj.io import ManifestError, read_manifest, verify_data
 
 
 class CheckpointError(ValueError):
@@ -60,6 +69,10 @@ class MappoConfig:
     eval_every: int = 10          # iterations between deterministic evaluations (checkpoint selection)
     eval_episodes: int = 32
     shaping: str = "default"      # training reward shaping (icwm_mj.experts.train.SHAPING)
+    bc_rounds: int = 0            # behaviour-cloning warm start from the scripted expert (DAgger rounds; 0: none)
+    bc_steps: int = 500           # steps per world per BC round
+    bc_epochs: int = 20           # passes over the aggregated BC data after each round
+    critic_warmup: int = 0        # PPO iterations that train only the critic (after a BC warm start)
 
 
 PAPER: dict[str, MappoConfig] = {
@@ -70,11 +83,95 @@ PAPER: dict[str, MappoConfig] = {
 }
 
 
+# action dimensions that the policy emits as a Bernoulli in {-1, +1} (the rest are TanhNormal)
+BINARY_ACTIONS: dict[str, tuple[int, ...]] = {"two_door": (2,)}
+
+
 @dataclass(frozen=True)
 class Dims:
     n_agents: int
     obs_dim: int
     action_dim: int
+    binary: tuple[int, ...] = ()      # Bernoulli action dimensions (BINARY_ACTIONS)
+
+    def __post_init__(self):
+        object.__setattr__(self, "binary", tuple(int(i) for i in self.binary))
+        if any(not 0 <= i < self.action_dim for i in self.binary) or len(set(self.binary)) != len(self.binary):
+            raise ValueError(f"binary action dims {self.binary} invalid for action_dim {self.action_dim}")
+
+    @property
+    def continuous(self) -> tuple[int, ...]:
+        return tuple(i for i in range(self.action_dim) if i not in self.binary)
+
+
+class ActionHead(nn.Module):
+    """The action distribution over an actor MLP's raw outputs ``[loc (c), scale (c), logits (k)]``.
+
+    Continuous dimensions: TanhNormal(loc, scale) on [-1, 1] with the scale from torchrl's
+    ``NormalParamExtractor`` (biased softplus). Training stores the pre-tanh Gaussian sample
+    ``pre``: the log-probability ratio of two policies at the same action is then exact (the tanh
+    Jacobian cancels). Binary dimensions: Bernoulli(sigmoid(logit)), sent to the env as 2b - 1.
+    """
+
+    def __init__(self, dims: Dims):
+        super().__init__()
+        self.cont = list(dims.continuous)
+        self.bin = list(dims.binary)
+        self.action_dim = dims.action_dim
+        self.extract = NormalParamExtractor()
+
+    @property
+    def n_outputs(self) -> int:
+        return 2 * len(self.cont) + len(self.bin)
+
+    def params(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        c = len(self.cont)
+        loc, scale = self.extract(out[..., :2 * c])
+        return loc, scale, out[..., 2 * c:]
+
+    def _assemble(self, cont: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+        a = cont.new_empty((*cont.shape[:-1], self.action_dim))
+        a[..., self.cont] = cont
+        if self.bin:
+            a[..., self.bin] = 2.0 * bits - 1.0
+        return a
+
+    def sample(self, out: torch.Tensor, generator: torch.Generator | None = None
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(pre, bits, env action, log-prob) of one sample per row."""
+        loc, scale, logits = self.params(out)
+        pre = loc + scale * torch.randn(loc.shape, generator=generator)
+        bits = (torch.rand(logits.shape, generator=generator) < torch.sigmoid(logits)).to(out.dtype)
+        return pre, bits, self._assemble(torch.tanh(pre), bits), self.log_prob(out, pre, bits)
+
+    def log_prob(self, out: torch.Tensor, pre: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+        """Log-density of (pre, bits) summed over action dimensions, without the tanh Jacobian
+        (which does not depend on the parameters)."""
+        loc, scale, logits = self.params(out)
+        z = (pre - loc) / scale
+        lp = (-0.5 * z * z - scale.log() - 0.5 * np.log(2 * np.pi)).sum(-1)
+        if self.bin:
+            lp = lp - nn.functional.binary_cross_entropy_with_logits(logits, bits, reduction="none").sum(-1)
+        return lp
+
+    def entropy(self, out: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Entropy per row: a one-sample reparameterised estimate for the TanhNormal part (what
+        torchrl's ClipPPOLoss uses, since TanhNormal has no closed form), exact for Bernoulli."""
+        loc, scale, logits = self.params(out)
+        eps = torch.randn(loc.shape, generator=generator)
+        pre = loc + scale * eps
+        lp = (-0.5 * eps * eps - scale.log() - 0.5 * np.log(2 * np.pi)).sum(-1)
+        jac = (2.0 * (np.log(2.0) - pre - nn.functional.softplus(-2.0 * pre))).sum(-1)   # log(1 - tanh^2)
+        ent = -(lp - jac)
+        if self.bin:
+            p = torch.sigmoid(logits)
+            ent = ent + nn.functional.binary_cross_entropy_with_logits(logits, p, reduction="none").sum(-1)
+        return ent
+
+    def mode(self, out: torch.Tensor) -> torch.Tensor:
+        """pi_exp: tanh(loc) on continuous dimensions, +-1 by the sign of the logit on binary ones."""
+        loc, _, logits = self.params(out)
+        return self._assemble(torch.tanh(loc), (logits > 0).to(out.dtype))
 
 
 def action_spec(dims: Dims) -> Composite:
@@ -83,17 +180,32 @@ def action_spec(dims: Dims) -> Composite:
                                       shape=(dims.n_agents,)))
 
 
-def build_actor(cfg: MappoConfig, dims: Dims) -> ProbabilisticActor:
-    net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=dims.obs_dim, n_agent_outputs=2 * dims.action_dim, n_agents=dims.n_agents,
-                      centralized=False, share_params=False, depth=cfg.actor_depth, num_cells=cfg.actor_cells,
-                      activation_class=nn.ReLU),
-        NormalParamExtractor())
-    module = TensorDictModule(net, in_keys=[("agents", "observation")],
+def build_actor(cfg: MappoConfig, dims: Dims) -> TensorDictModule:
+    """The actor as a torchrl module. All-continuous heads: a ``ProbabilisticActor`` with a
+    TanhNormal (torchrl's own sampling, log-prob and deterministic mode apply). With binary
+    dimensions: a ``TensorDictModule`` writing ``("agents", "loc"|"scale"|"logits")``; its
+    distribution is :class:`ActionHead`. Either way :func:`actor_mlp` is the trained network."""
+    head = ActionHead(dims)
+    mlp = MultiAgentMLP(n_agent_inputs=dims.obs_dim, n_agent_outputs=head.n_outputs, n_agents=dims.n_agents,
+                        centralized=False, share_params=False, depth=cfg.actor_depth, num_cells=cfg.actor_cells,
+                        activation_class=nn.ReLU)
+    if dims.binary:
+        class _Params(nn.Module):
+            def forward(self, out):
+                return head.params(out)
+        return TensorDictModule(nn.Sequential(mlp, _Params()), in_keys=[("agents", "observation")],
+                                out_keys=[("agents", "loc"), ("agents", "scale"), ("agents", "logits")])
+    module = TensorDictModule(nn.Sequential(mlp, NormalParamExtractor()), in_keys=[("agents", "observation")],
                               out_keys=[("agents", "loc"), ("agents", "scale")])
     return ProbabilisticActor(module, spec=action_spec(dims), in_keys=[("agents", "loc"), ("agents", "scale")],
                               out_keys=[("agents", "action")], distribution_class=TanhNormal,
                               distribution_kwargs={"low": -1.0, "high": 1.0}, return_log_prob=True)
+
+
+def actor_mlp(actor: TensorDictModule) -> MultiAgentMLP:
+    """The actor's ``MultiAgentMLP`` (raw outputs ``[loc, scale, logits]``, see :class:`ActionHead`)."""
+    seq = actor.module[0].module if isinstance(actor, ProbabilisticActor) else actor.module
+    return seq[0]
 
 
 def build_critic(cfg: MappoConfig, dims: Dims) -> TensorDictModule:
@@ -103,14 +215,18 @@ def build_critic(cfg: MappoConfig, dims: Dims) -> TensorDictModule:
     return TensorDictModule(net, in_keys=[("agents", "observation")], out_keys=[("agents", "state_value")])
 
 
-def deterministic_actions(actor: ProbabilisticActor, obs: torch.Tensor) -> torch.Tensor:
-    """pi_exp: (B, n, action_dim) = tanh(loc) for observations (B, n, obs_dim)."""
+def deterministic_actions(actor: TensorDictModule, obs: torch.Tensor, dims: Dims | None = None) -> torch.Tensor:
+    """pi_exp: (B, n, action_dim) for observations (B, n, obs_dim): tanh(loc) (torchrl's
+    DETERMINISTIC sample) for a ProbabilisticActor, :meth:`ActionHead.mode` with binary dims."""
+    if dims is not None and dims.binary:
+        with torch.no_grad():
+            return ActionHead(dims).mode(actor_mlp(actor)(obs))
     td = TensorDict({"agents": TensorDict({"observation": obs}, batch_size=obs.shape[:2])}, batch_size=obs.shape[:1])
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         return actor(td).get(("agents", "action"))
 
 
-def policy_bytes(cfg: MappoConfig, dims: Dims, actor: ProbabilisticActor) -> bytes:
+def policy_bytes(cfg: MappoConfig, dims: Dims, actor: TensorDictModule) -> bytes:
     buf = io.BytesIO()
     torch.save({"config": asdict(cfg), "dims": asdict(dims), "actor": actor.state_dict()}, buf)
     return buf.getvalue()
@@ -119,7 +235,7 @@ def policy_bytes(cfg: MappoConfig, dims: Dims, actor: ProbabilisticActor) -> byt
 class MappoExpert:
     """A trained MAPPO actor as a deterministic :class:`~icwm_mj.experts.base.Expert`."""
 
-    def __init__(self, env: str, cfg: MappoConfig, dims: Dims, actor: ProbabilisticActor, tag: str, digest: str):
+    def __init__(self, env: str, cfg: MappoConfig, dims: Dims, actor: TensorDictModule, tag: str, digest: str):
         self.env = env
         self.cfg = cfg
         self.dims = dims
@@ -128,17 +244,19 @@ class MappoExpert:
 
     @classmethod
     def load(cls, folder: str | Path) -> MappoExpert:
-        """Load ``folder``/policy.pt, checking its sha256 against ``folder``/manifest.json."""
+        """Load ``folder``/policy.pt, checking the self-hashed ``folder``/manifest.json (any edit
+        is refused, naming the field) and the policy's sha256 against it."""
         folder = Path(folder)
         man_path, pol_path = folder / "manifest.json", folder / "policy.pt"
         for p in (man_path, pol_path):
             if not p.exists():
                 raise CheckpointError(f"{p}: missing")
-        manifest = json.loads(man_path.read_text())
-        digest = sha256_file(pol_path)
-        if manifest.get("policy_sha256") != digest:
-            raise CheckpointError(f"{pol_path}: sha256 {digest[:12]} does not match manifest policy_sha256 "
-                                  f"{str(manifest.get('policy_sha256'))[:12]}")
+        try:
+            manifest = read_manifest(man_path)
+            verify_data(pol_path, manifest.get("policy_sha256"), field="policy_sha256")
+        except ManifestError as err:
+            raise CheckpointError(str(err)) from err
+        digest = manifest["policy_sha256"]
         blob = torch.load(pol_path, map_location="cpu", weights_only=True)
         cfg, dims = MappoConfig(**blob["config"]), Dims(**blob["dims"])
         actor = build_actor(cfg, dims)
@@ -149,5 +267,5 @@ class MappoExpert:
         """pi_exp (B, n, action_dim) in [-1, 1] from the observations alone."""
         if obs.shape[1:] != (self.dims.n_agents, self.dims.obs_dim):
             raise ValueError(f"obs: expected (B, {self.dims.n_agents}, {self.dims.obs_dim}), got {obs.shape}")
-        a = deterministic_actions(self.actor, torch.as_tensor(obs, dtype=torch.float32))
+        a = deterministic_actions(self.actor, torch.as_tensor(obs, dtype=torch.float32), self.dims)
         return a.numpy().astype(np.float64).clip(-1.0, 1.0)

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import shlex
 import sys
 import time
@@ -50,7 +49,7 @@ from icwm_mj.experts import checkpoint_dir, checkpoint_tag
 from icwm_mj.experts.mappo import (PAPER, Dims, MappoConfig, MappoExpert, build_actor, build_critic,
                                    policy_bytes)
 from icwm_mj.experts.score import evaluate_expert
-from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file
+from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write_manifest
 
 BARS: dict[str, float] = {"navigation": 0.95, "give_way": 0.90, "two_door": 0.90}
 SELECT_SEED = 10_000       # seeds of the periodic selection evaluations
@@ -292,13 +291,13 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
                               "episodes": cfg.eval_episodes, "seed": SELECT_SEED},
                 "training_seconds": round(time.time() - t0, 1), "command": command,
                 "commands": commands}
-    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))   # so MappoExpert.load verifies
+    write_manifest(out / "manifest.json", manifest)   # self-hashed (icwm_mj.io); MappoExpert.load verifies
     score = evaluate_expert(MappoExpert.load(out), env, n_agents=n_agents, obs=obs, episodes=final_episodes,
                             seed=FINAL_SEED)
     manifest["evaluation"] = {**score.to_dict(), "seed": FINAL_SEED, "success": "see icwm_mj.experts.score"}
     manifest["bar"] = BARS[env]
     manifest["meets_bar"] = bool(final_episodes >= FINAL_EPISODES and score.success_rate >= BARS[env])
-    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    write_manifest(out / "manifest.json", manifest)
     return manifest
 
 

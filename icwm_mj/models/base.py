@@ -1,13 +1,19 @@
 """The one interface of all world models: fit, predict, save, load.
 
-A world model maps x_t = (s_t, a_t) (plus the lagged history for R-ICWM) to ŝ_{t+1}. Inputs and
-targets are standardized with training-set statistics that live in the checkpoint. A model holds
+A world model maps x_t = (s_t, a_t) (plus the lagged history for R-ICWM) to ŝ_{t+1}. It predicts the
+*residual*: ŝ_{t+1} = s_t + Δ̂ (``ModelConfig.residual``; see :mod:`icwm_mj.models.targets`), with Δ
+standardized by its training mean and std, because a step moves a position by ~1% of its spread and a
+network asked for s_{t+1} must rebuild the identity to that precision. Only the *physical* outputs are
+predicted; derived outputs (lidar, ``rel.*``, goal offsets) are rebuilt from the predicted positions
+(:mod:`icwm_mj.models.derived`, ``ModelConfig.derived``). Errors are still measured on s_{t+1}.
+Inputs are standardized with training-set statistics that live in the checkpoint. A model holds
 K >= 1 ensemble members trained together (``TrainConfig.ensemble_size``); ``predict`` returns their
 mean and ``predict_members`` each member's prediction.
 
 Checkpoints are directories with ``weights.pt`` (tensors only) and ``manifest.json`` (schema
 version, kind, configs, variable names, mask digest, training record and the SHA-256 of
-``weights.pt``). Both files are written atomically, the manifest last; ``load`` verifies the hash.
+``weights.pt``), self-hashed by :mod:`icwm_mj.io`. Both files are written atomically, the manifest
+last; ``load`` refuses an edited manifest (naming the field) and verifies the weights' hash.
 """
 
 from __future__ import annotations
@@ -15,8 +21,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
-import json
 import math
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -25,14 +31,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from icwm_mj.io import atomic_write_bytes
+from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 from icwm_mj.models.data import Transitions
+from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
-from icwm_mj.models.gates import GATE_KINDS, prepare_mask
+from icwm_mj.models.gates import GATE_KINDS, align_mask, prepare_mask
+from icwm_mj.models.targets import residual_base
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 _PREDICT_CHUNK = 8192
 
 
@@ -44,7 +52,9 @@ class ModelConfig:
         n_agents: number of agents; hidden width = ``hidden_per_agent * n_agents`` (paper: 32 per agent).
         hidden_per_agent: hidden units per agent in every MLP (encoder/decoder for C-VAE).
         n_hidden_layers: hidden layers of the MLPs (paper: 3).
-        gate: ``"input"`` (paper) or ``"matrix"`` (one network per output, each seeing Γ[:, j]).
+        gate: ``"input"`` (paper) or ``"matrix"`` (one network per output, each seeing Γ[:, j]);
+            ``"input_hard"`` / ``"matrix_hard"``: the same with Γ rounded to {0, 1} at 0.5 (p <= α), so a
+            closed input is exactly zero and no first-layer weight can undo the gate.
         output_hidden: matrix gate only: hidden width of each per-output network (it predicts one
             variable, so it does not scale with n_agents).
         lag: R-ICWM history length τ (the LSTM unrolls over x_{t-τ}, ..., x_t).
@@ -52,6 +62,12 @@ class ModelConfig:
         head_layers: R-ICWM head depth (paper: 2 linear layers).
         kl_weight: C-VAE weight of the KL term in the ELBO.
         transition_noise: C-VAE std of ε in z' = ReLU(W_z(z ⊙ C) + W_a a + b) + ε (paper: N(0, I)).
+        residual: predict Δ = s_{t+1} - s_t (standardized) instead of s_{t+1} (an implementation choice
+            the paper leaves open; metrics stay on s_{t+1}).
+        derived: rebuild derived outputs (lidar, ``rel.*``, goal offsets) from predicted positions
+            instead of predicting them (False: the network predicts every state column).
+        width: hidden width of the MLPs overriding ``hidden_per_agent * n_agents`` (capacity-matched
+            controls, see :func:`capacity_matched_width`); None = the paper's rule.
     """
 
     n_agents: int = 1
@@ -64,11 +80,16 @@ class ModelConfig:
     head_layers: int = 2
     kl_weight: float = 1.0
     transition_noise: float = 1.0
+    residual: bool = True
+    derived: bool = True
+    width: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("n_agents", "hidden_per_agent", "n_hidden_layers", "output_hidden", "lstm_hidden", "head_layers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
+        if self.width is not None and self.width < 1:
+            raise ConfigError(f"width: must be >= 1 or None, got {self.width}")
         if self.lag < 0:
             raise ConfigError(f"lag: must be >= 0, got {self.lag}")
         if self.gate not in GATE_KINDS:
@@ -81,7 +102,7 @@ class ModelConfig:
     @property
     def hidden(self) -> int:
         """Hidden width of the MLPs."""
-        return self.hidden_per_agent * self.n_agents
+        return self.width if self.width is not None else self.hidden_per_agent * self.n_agents
 
 
 def _sha256(data: bytes) -> str:
@@ -301,7 +322,7 @@ class WorldModel:
             "weights_sha256": _sha256(blob),
         }
         atomic_write_bytes(path / "weights.pt", blob)
-        atomic_write_bytes(path / "manifest.json", json.dumps(manifest, indent=1).encode())
+        write_manifest(path / "manifest.json", manifest)   # self-hashed: load refuses any edit
         return path
 
     @staticmethod
@@ -309,19 +330,24 @@ class WorldModel:
         """Load a checkpoint written by :meth:`save` (any kind); verifies the weights' hash."""
         path = Path(path)
         try:
-            manifest = json.loads((path / "manifest.json").read_text())
+            manifest = read_manifest(path / "manifest.json", schema_version=SCHEMA_VERSION)
             blob = (path / "weights.pt").read_bytes()
-        except (OSError, json.JSONDecodeError) as err:
+            verify_data(path / "weights.pt", manifest.get("weights_sha256"), field="weights_sha256", data=blob)
+        except ManifestError as err:
+            if err.field == "manifest":   # missing or unreadable
+                raise CheckpointError(f"path: cannot read checkpoint at {path}: {err}") from err
+            raise CheckpointError(f"{err.field}: {err}") from err
+        except OSError as err:
             raise CheckpointError(f"path: cannot read checkpoint at {path}: {err}") from err
-        if manifest.get("schema_version") != SCHEMA_VERSION:
-            raise CheckpointError(f"schema_version: expected {SCHEMA_VERSION}, got {manifest.get('schema_version')}")
-        if _sha256(blob) != manifest.get("weights_sha256"):
-            raise CheckpointError(f"weights_sha256: {path / 'weights.pt'} does not match its manifest")
         cls = WorldModel._registry.get(manifest.get("kind", ""))
         if cls is None:
             raise CheckpointError(f"kind: unknown model kind {manifest.get('kind')!r}")
-        train_cfg = dataclasses.replace(TrainConfig(**manifest["train_config"]), device=device)
-        model = cls(ModelConfig(**manifest["model_config"]), train_cfg)
+        try:
+            train_cfg = dataclasses.replace(TrainConfig(**manifest["train_config"]), device=device)
+            model_cfg = ModelConfig(**manifest["model_config"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise CheckpointError(f"model_config/train_config: {path / 'manifest.json'}: {err}") from err
+        model = cls(model_cfg, train_cfg)
         model.state_names = tuple(manifest["state_names"])
         model.action_names = tuple(manifest["action_names"])
         mask = manifest["mask"]

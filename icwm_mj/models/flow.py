@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import io
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,7 +27,7 @@ import numpy as np
 import torch
 import zuko
 
-from icwm_mj.io import atomic_write_bytes
+from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, load_model
 from icwm_mj.models.data import Transitions
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, NotFittedError
@@ -157,7 +156,7 @@ class SpineCloud:
                     "train_config": asdict(self.train_config), "record": asdict(self.record),
                     "spine_kind": self.spine.kind, "cloud_sha256": hashlib.sha256(blob).hexdigest()}
         atomic_write_bytes(path / "cloud.pt", blob)
-        atomic_write_bytes(path / "manifest.json", json.dumps(manifest, indent=1).encode())
+        write_manifest(path / "manifest.json", manifest)   # self-hashed: load refuses any edit
         return path
 
     @staticmethod
@@ -165,17 +164,25 @@ class SpineCloud:
         """Load a spine-and-cloud directory written by :meth:`save`; verifies the cloud's hash."""
         path = Path(path)
         try:
-            manifest = json.loads((path / "manifest.json").read_text())
+            manifest = read_manifest(path / "manifest.json", schema_version=CLOUD_SCHEMA_VERSION)
             blob = (path / "cloud.pt").read_bytes()
-        except (OSError, json.JSONDecodeError) as err:
+            verify_data(path / "cloud.pt", manifest.get("cloud_sha256"), field="cloud_sha256", data=blob)
+        except ManifestError as err:
+            if err.field == "manifest":   # missing or unreadable
+                raise CheckpointError(f"path: cannot read spine-cloud checkpoint at {path}: {err}") from err
+            raise CheckpointError(f"{err.field}: {err}") from err
+        except OSError as err:
             raise CheckpointError(f"path: cannot read spine-cloud checkpoint at {path}: {err}") from err
-        if manifest.get("schema_version") != CLOUD_SCHEMA_VERSION:
-            raise CheckpointError(f"schema_version: expected {CLOUD_SCHEMA_VERSION}, got {manifest.get('schema_version')}")
-        if hashlib.sha256(blob).hexdigest() != manifest.get("cloud_sha256"):
-            raise CheckpointError(f"cloud_sha256: {path / 'cloud.pt'} does not match its manifest")
         spine = load_model(path / "spine", device)
-        train = dataclasses.replace(TrainConfig(**manifest["train_config"]), device=device)
-        cloud = SpineCloud(spine, FlowConfig(**manifest["flow_config"]), train)
+        if spine.kind != manifest.get("spine_kind"):
+            raise CheckpointError(f"spine_kind: {path / 'spine'} holds a {spine.kind!r} model, the manifest "
+                                  f"says {manifest.get('spine_kind')!r}")
+        try:
+            train = dataclasses.replace(TrainConfig(**manifest["train_config"]), device=device)
+            flow_cfg = FlowConfig(**manifest["flow_config"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise CheckpointError(f"flow_config/train_config: {path / 'manifest.json'}: {err}") from err
+        cloud = SpineCloud(spine, flow_cfg, train)
         cloud.device = resolve_device(device)
         cloud.flow = _make_flow(spine.d_s, spine.d_s + spine.d_a, cloud.flow_config, 0).to(cloud.device)
         cloud.flow.load_state_dict(torch.load(io.BytesIO(blob), map_location=cloud.device, weights_only=True))

@@ -1,0 +1,182 @@
+"""icwm_mj.io: atomic writes, stale temp files, and the one self-hashed manifest format."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from icwm_mj.io import (MANIFEST_HASH, ManifestError, atomic_write_bytes, read_manifest, remove_stale_temps,
+                        verify_data, write_manifest)
+
+CONTENT = {"format": "test/x", "schema_version": 1, "env": "navigation", "sigma": 0.5, "expert_id": "e",
+           "state_schema": [{"name": "agent0.x"}, {"name": "agent0.y"}], "nested": {"a": [1, 2.5, None]}}
+
+
+def _edit(path, fn):
+    data = json.loads(path.read_text())
+    fn(data)
+    path.write_text(json.dumps(data))
+
+
+def test_round_trip_returns_content(tmp_path):
+    back = write_manifest(tmp_path / "m.json", CONTENT)
+    assert back == CONTENT
+    assert read_manifest(tmp_path / "m.json", format="test/x", schema_version=1) == CONTENT
+
+
+@pytest.mark.parametrize("field, value", [
+    ("sigma", math.nan), ("sigma", 0.25), ("env", "give_way"), ("expert_id", "other"),
+    ("state_schema", [{"name": "agent0.y"}, {"name": "agent0.x"}]),   # swapped names
+    ("nested", {"a": [1, 2.5]}),
+])
+def test_any_edit_is_refused_naming_the_field(tmp_path, field, value):
+    path = tmp_path / "m.json"
+    write_manifest(path, CONTENT)
+    _edit(path, lambda d: d.__setitem__(field, value))
+    with pytest.raises(ManifestError, match="edited") as info:
+        read_manifest(path)
+    assert info.value.field == field
+
+
+def test_added_removed_and_hash_edits_are_refused(tmp_path):
+    path = tmp_path / "m.json"
+    write_manifest(path, CONTENT)
+    _edit(path, lambda d: d.__setitem__("extra", 1))
+    with pytest.raises(ManifestError, match="added") as info:
+        read_manifest(path)
+    assert info.value.field == "extra"
+    write_manifest(path, CONTENT)
+    _edit(path, lambda d: d.pop("env"))
+    with pytest.raises(ManifestError, match="removed") as info:
+        read_manifest(path)
+    assert info.value.field == "env"
+    write_manifest(path, CONTENT)
+    _edit(path, lambda d: d.__setitem__(MANIFEST_HASH, "0" * 64))
+    with pytest.raises(ManifestError) as info:
+        read_manifest(path)
+    assert info.value.field == MANIFEST_HASH
+    # editing a field together with its field hash is still caught by the whole-manifest hash
+    write_manifest(path, CONTENT)
+    from icwm_mj.io import _digest
+    _edit(path, lambda d: (d.__setitem__("env", "x"), d["field_sha256"].__setitem__("env", _digest("x")[:16])))
+    with pytest.raises(ManifestError) as info:
+        read_manifest(path)
+    assert info.value.field == MANIFEST_HASH
+
+
+def test_unsealed_wrong_format_missing_and_broken(tmp_path):
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(CONTENT))
+    with pytest.raises(ManifestError, match="no self-hash"):
+        read_manifest(path)
+    write_manifest(path, CONTENT)
+    with pytest.raises(ManifestError) as info:
+        read_manifest(path, format="test/y")
+    assert info.value.field == "format"
+    with pytest.raises(ManifestError) as info:
+        read_manifest(path, schema_version=2)
+    assert info.value.field == "schema_version"
+    with pytest.raises(ManifestError, match="missing"):
+        read_manifest(tmp_path / "none.json")
+    path.write_text("{not json")
+    with pytest.raises(ManifestError, match="not valid JSON"):
+        read_manifest(path)
+    with pytest.raises(ValueError, match="reserved"):
+        write_manifest(path, {MANIFEST_HASH: 1})
+
+
+def test_verify_data(tmp_path):
+    import hashlib
+    blob = b"abc" * 100
+    path = atomic_write_bytes(tmp_path / "d.bin", blob)
+    digest = hashlib.sha256(blob).hexdigest()
+    verify_data(path, digest, len(blob))
+    with pytest.raises(ManifestError) as info:
+        verify_data(path, digest, len(blob) + 1)
+    assert info.value.field == "bytes"
+    path.write_bytes(blob[:-1] + b"x")
+    with pytest.raises(ManifestError) as info:
+        verify_data(path, digest, field="weights_sha256")
+    assert info.value.field == "weights_sha256"
+    with pytest.raises(ManifestError, match="missing"):
+        verify_data(tmp_path / "gone.bin", digest)
+
+
+def test_stale_temp_of_a_dead_writer_is_removed_a_live_ones_kept(tmp_path):
+    target = tmp_path / "d.arrow"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid = int(dead.stdout)                        # that process has exited
+    stale = tmp_path / f".d.arrow.{dead_pid}.abc123.tmp"
+    stale.write_bytes(b"x" * 1000)
+    live = tmp_path / f".d.arrow.{os.getppid()}.def456.tmp"   # our parent is alive
+    live.write_bytes(b"y")
+    other = tmp_path / f".e.arrow.{dead_pid}.abc123.tmp"      # another target's: not ours to touch
+    other.write_bytes(b"z")
+    atomic_write_bytes(target, b"data")
+    assert not stale.exists() and live.exists() and other.exists()
+    assert target.read_bytes() == b"data"
+    assert remove_stale_temps(target) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["d.arrow", live.name, other.name])
+
+
+# ---------------------------------------------------------------------- the artifacts that use it
+def _tiny_icwm(tmp_path):
+    import numpy as np
+
+    from icwm_mj.models import ModelConfig, Transitions, TrainConfig, make_model
+    rng = np.random.default_rng(0)
+    s, a = rng.normal(size=(200, 2)), rng.normal(size=(200, 1))
+    nxt = s * 0.9 + 0.5 * a
+    data = Transitions(s, a, nxt, np.arange(200) // 20, ("agent0.x", "agent0.y"), ("agent0.ux",))
+    model = make_model("icwm", ModelConfig(), TrainConfig(epochs=1, batch_size=64, progress=False))
+    model.fit(data, data, np.full((3, 2), 0.8))
+    return model.save(tmp_path / "ckpt")
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda d: d.__setitem__("kind", "awm"), "kind"),
+    (lambda d: d.__setitem__("state_names", d["state_names"][::-1]), "state_names"),
+    (lambda d: d["state_names"].pop(), "state_names"),
+    (lambda d: d["model_config"].__setitem__("bogus", 1), "model_config"),
+])
+def test_edited_checkpoint_manifest_is_refused(tmp_path, edit, field):
+    from icwm_mj.models import CheckpointError, load_model
+    ckpt = _tiny_icwm(tmp_path)
+    load_model(ckpt)
+    _edit(ckpt / "manifest.json", edit)
+    with pytest.raises(CheckpointError, match=f"{field}: .*edited"):
+        load_model(ckpt)
+
+
+def test_edited_dataset_manifest_is_refused(tmp_path):
+    import numpy as np
+
+    from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, save_dataset
+    from icwm_mj.envs.schema import Schema, Var
+    F = 4
+    ds = Dataset(states=np.zeros((F, 1)), obs=np.zeros((F, 1, 1), np.float32), actions=np.zeros((F, 1)),
+                 rewards=np.zeros((F, 1)), terminated=np.zeros(F, bool), truncated=np.zeros(F, bool),
+                 random=np.zeros((F, 1), bool), offsets=np.array([0, F]),
+                 schema=Schema((Var("agent0.x", "position", 0),)),
+                 action_schema=Schema((Var("agent0.ux", "action", 0),)), manifest={"sigma": 0.5, "env": "x"})
+    path = tmp_path / "d.arrow"
+    save_dataset(ds, path)
+    assert load_dataset(path).manifest["sigma"] == 0.5
+    _edit(path.with_suffix(".json"), lambda d: d.__setitem__("sigma", math.nan))
+    with pytest.raises(DatasetFileError, match="edited") as info:
+        load_dataset(path)
+    assert info.value.field == "sigma"
+
+
+def test_committed_expert_manifests_are_sealed():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "assets" / "experts"
+    paths = sorted(root.glob("*/manifest.json"))
+    assert paths
+    for p in paths:
+        assert read_manifest(p)["policy_sha256"]
