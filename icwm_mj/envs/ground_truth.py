@@ -1,24 +1,39 @@
 """The ground-truth causal graph of an env, measured from the simulator by intervention.
 
-For many sampled states s_t and actions a_t: step once unperturbed, then, for each input variable
-(every state variable and every action component), shift it by ``delta``, step again from the same
-snapshot, and mark the next-state variables that changed. Edge (i -> j) is present if perturbing
-input i changed output j in at least one sampled state. Physics here is deterministic, so any
-change is caused by the perturbation: the test is exact inequality.
+For each sampled state s_t and action a_t: step once unperturbed, then, for each input variable
+(every state variable and every action component), intervene on it, step again from the same
+snapshot, and mark the next-state variables that changed by more than ``atol`` (physics here is
+deterministic, so a change is caused by the intervention; ``atol`` = 1e-9 against ``delta`` =
+1e-3 counts a response whose one-step gain is below 1e-6 as none). Continuous inputs are shifted
+by ``delta``; discrete ones are switched across their threshold: a door state is flipped
+(open <-> closed) and a threshold action (``interact``, from the env's settings) is set to the
+other side of 0.
+
+Each edge (input i -> output j) keeps the **fraction** of sampled states in which it acted.
+``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0)
+is kept beside it. States are drawn from the training distribution by default: B worlds run
+the env's default expert in the σ-mixture, each world with its own σ from the training and
+evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so contacts, door openings and
+goal approaches appear as often as the datasets show them; ``sampler(sim, rng)`` replaces that
+with set states and uniform actions.
 
 Variables without a physical counterpart of their own (lidar rays, relative separation) are
 functions of positions: intervening on the observation alone changes nothing, so they have no
-outgoing edges (their incoming edges show what they are computed from). Under ``partial``
-observation an input that is MISSING at t, or an output MISSING at t+1, contributes no edge in
-that sample; under ``noisy`` observation the graph is that of the noiseless state (the noise is
+outgoing edges. Under ``partial`` observation an input that is MISSING at t, or an output MISSING
+at t+1, contributes no sample to that entry (its fraction is over the samples where both are
+observed); under ``noisy`` observation the graph is that of the noiseless state (the noise is
 exogenous).
+
+:func:`ground_truth_graph` caches its result under ``data/cache/ground_truth`` (or
+``$ICWM_CACHE/ground_truth``), keyed by every argument and the code version.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,42 +46,88 @@ from icwm_mj.envs.registry import make
 from icwm_mj.envs.schema import MISSING
 from icwm_mj.io import atomic_write_text
 
+__all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
+
+VERSION = 2          # bump when the measurement changes (invalidates caches)
+TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
+STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
+"""σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
+
 
 @dataclass(frozen=True)
 class CausalGraph:
-    """A lagged graph: ``adjacency[i, j]`` is True if input i at t causes output j at t+1.
+    """A lagged graph measured by intervention: input i at t -> output j at t+1.
 
     Attributes:
         inputs: names of the inputs (state variables, then action components).
         outputs: names of the next-state variables.
-        counts: (n_in, n_out) int, in how many sampled states the edge showed.
+        counts: (n_in, n_out) int, in how many sampled states the edge acted.
+        valid: (n_in, n_out) int, in how many sampled states the entry was measured (both ends
+            observed, the input intervenable).
         n_samples: number of sampled states.
-        meta: env, obs mode, layout hash, seed, delta.
+        meta: env, obs mode, layout hash, seed, delta, atol, sampler, ...
     """
 
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     counts: np.ndarray
+    valid: np.ndarray
     n_samples: int
     meta: dict[str, Any]
 
     @property
-    def adjacency(self) -> np.ndarray:
-        """(n_in, n_out) bool."""
+    def fractions(self) -> np.ndarray:
+        """(n_in, n_out) float: share of the measured states in which the edge acted."""
+        return self.counts / np.maximum(self.valid, 1)
+
+    @property
+    def typical(self) -> np.ndarray:
+        """(n_in, n_out) bool: the edge acts in at least half of the states (scoring default)."""
+        return (self.fractions >= TYPICAL) & (self.counts > 0)
+
+    @property
+    def possible(self) -> np.ndarray:
+        """(n_in, n_out) bool: the edge acted in some sampled state."""
         return self.counts > 0
 
-    def parents(self, output: str) -> list[str]:
-        j = self.outputs.index(output)
-        return [self.inputs[i] for i in np.nonzero(self.adjacency[:, j])[0]]
+    @property
+    def adjacency(self) -> np.ndarray:
+        """Alias of :attr:`typical`."""
+        return self.typical
 
-    def children(self, input_name: str) -> list[str]:
+    def _ix(self, inputs: Sequence[str] | None, outputs: Sequence[str] | None) -> tuple[list[int], list[int]]:
+        pi = {n: k for k, n in enumerate(self.inputs)}
+        po = {n: k for k, n in enumerate(self.outputs)}
+        ins = list(self.inputs) if inputs is None else list(inputs)
+        outs = list(self.outputs) if outputs is None else list(outputs)
+        bad = [n for n in ins if n not in pi] + [n for n in outs if n not in po]
+        if bad:
+            raise KeyError(f"ground truth has no variables {bad}")
+        return [pi[n] for n in ins], [po[n] for n in outs]
+
+    def sub(self, matrix: str = "typical", inputs: Sequence[str] | None = None,
+            outputs: Sequence[str] | None = None) -> np.ndarray:
+        """``typical`` / ``possible`` / ``fractions`` restricted to named inputs x outputs."""
+        if matrix not in ("typical", "possible", "fractions"):
+            raise ValueError(f"matrix: expected typical, possible or fractions, got {matrix!r}")
+        r, c = self._ix(inputs, outputs)
+        return getattr(self, matrix)[np.ix_(r, c)]
+
+    def parents(self, output: str, *, which: str = "typical") -> list[str]:
+        j = self.outputs.index(output)
+        m = getattr(self, which)
+        return [self.inputs[i] for i in np.nonzero(m[:, j])[0]]
+
+    def children(self, input_name: str, *, which: str = "typical") -> list[str]:
         i = self.inputs.index(input_name)
-        return [self.outputs[j] for j in np.nonzero(self.adjacency[i])[0]]
+        m = getattr(self, which)
+        return [self.outputs[j] for j in np.nonzero(m[i])[0]]
 
     def to_json(self) -> str:
-        return json.dumps({"inputs": list(self.inputs), "outputs": list(self.outputs),
-                           "counts": self.counts.tolist(), "n_samples": self.n_samples,
-                           "meta": self.meta}, indent=1)
+        return json.dumps({"format": "icwm-mj/ground-truth", "version": VERSION,
+                           "inputs": list(self.inputs), "outputs": list(self.outputs),
+                           "counts": self.counts.tolist(), "valid": self.valid.tolist(),
+                           "n_samples": self.n_samples, "meta": self.meta}, indent=None)
 
     def save(self, path: str | os.PathLike) -> Path:
         return atomic_write_text(path, self.to_json())
@@ -74,46 +135,112 @@ class CausalGraph:
     @classmethod
     def load(cls, path: str | os.PathLike) -> CausalGraph:
         d = json.loads(Path(path).read_text())
-        return cls(tuple(d["inputs"]), tuple(d["outputs"]), np.asarray(d["counts"], dtype=np.int64),
-                   int(d["n_samples"]), d["meta"])
+        for key in ("inputs", "outputs", "counts", "n_samples", "meta"):
+            if key not in d:
+                raise ValueError(f"{path}: ground-truth file lacks field {key!r}")
+        counts = np.asarray(d["counts"], dtype=np.int64)
+        valid = np.asarray(d["valid"], dtype=np.int64) if "valid" in d else np.full_like(counts, d["n_samples"])
+        return cls(tuple(d["inputs"]), tuple(d["outputs"]), counts, valid, int(d["n_samples"]), d["meta"])
+
+
+class _MixtureStates:
+    """Worlds running the env's default expert in a σ-mixture, one σ per world."""
+
+    def __init__(self, sim: Sim, rng: np.random.Generator, sigmas: Sequence[float], expert: Any):
+        self.sim, self.rng = sim, rng
+        self.sigma = np.resize(np.asarray(sigmas, float), sim.B)
+        self.expert = expert
+        self.state = sim.reset()
+
+    def actions(self) -> np.ndarray:
+        sim = self.sim
+        shape = (sim.B, sim.n_agents)
+        coin = self.rng.random(shape) < self.sigma[:, None]
+        uniform = self.rng.uniform(-1.0, 1.0, shape + (sim.action_dim,))
+        expert = np.asarray(self.expert.act(sim.observations(self.state), sim), dtype=np.float64)
+        return np.where(coin[..., None], uniform, expert)
+
+    def step(self, u: np.ndarray) -> None:
+        r = self.sim.step(u)
+        self.state = r.state
+        done = np.nonzero(r.terminated | r.truncated)[0]
+        if done.size:
+            self.sim.reset(done)
+            self.state = self.sim.state()
+
+    def roll(self, steps: int) -> None:
+        for _ in range(steps):
+            self.step(self.actions())
+
+
+def _cache_path(key: dict[str, Any]) -> Path:
+    root = Path(os.environ.get("ICWM_CACHE", "data/cache")) / "ground_truth"
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    return root / f"{key['env']}-{key['obs']}-n{key['n_agents']}-{digest}.json"
 
 
 def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = None, layout: Any = None,
-                       n_worlds: int = 64, rounds: int = 4, warmup: int = 15, delta: float = 1e-3,
-                       seed: int = 0, progress: bool = False,
-                       sampler: Callable[[Sim, np.random.Generator], None] | None = None) -> CausalGraph:
+                       n_states: int = 1024, n_worlds: int = 256, rounds: int | None = None,
+                       warmup: int = 20, burnin: int = 60, delta: float = 1e-3, atol: float = 1e-9,
+                       seed: int = 0, progress: bool = False, expert: Any = None,
+                       sigmas: Sequence[float] = STATE_SIGMAS,
+                       sampler: Callable[[Sim, np.random.Generator], None] | None = None,
+                       cache: bool | None = None) -> CausalGraph:
     """Measure the graph of ``env`` over ``n_worlds * rounds`` sampled states.
 
-    States are sampled by rolling uniform random actions (``warmup`` steps between rounds, with
-    finished worlds reset), or set by ``sampler(sim, rng)`` each round if given; each round
-    perturbs every input once at the current states.
+    ``rounds`` defaults to ``ceil(n_states / n_worlds)``. With the default sampler the worlds
+    first run ``burnin`` steps, then ``warmup`` steps between rounds (finished worlds reset);
+    ``sampler(sim, rng)``, if given, sets the states each round instead (actions then uniform in
+    [-0.9, 0.9]). ``expert`` defaults to the env's default expert. ``cache`` (default: on
+    unless ``sampler`` or ``expert`` is given) reuses a stored result of the same arguments.
     """
+    from icwm_mj.envs.settings import settings_for
+
+    rounds = int(np.ceil(n_states / n_worlds)) if rounds is None else int(rounds)
+    thresholds = settings_for(env).discovery.threshold_actions
+    if cache is None:
+        cache = sampler is None and expert is None and layout is None
     sim = make(env, layout=layout, obs=obs, n_agents=n_agents, batch=n_worlds, seed=seed)
+    key = {"version": VERSION, "env": env, "obs": obs, "n_agents": sim.n_agents,
+           "layout_hash": sim.layout.hash, "n_worlds": n_worlds, "rounds": rounds, "warmup": warmup,
+           "burnin": burnin, "delta": delta, "atol": atol, "seed": seed, "sigmas": list(sigmas),
+           "thresholds": list(thresholds)}
+    path = _cache_path(key) if cache else None
+    if path is not None and path.exists():
+        try:
+            return CausalGraph.load(path)
+        except (ValueError, KeyError, json.JSONDecodeError):
+            pass
     rng = np.random.default_rng(seed + 1)
     names_in = sim.schema.names + sim.action_schema.names
     n_s, n_in = len(sim.schema), len(names_in)
     counts = np.zeros((n_in, n_s), np.int64)
+    valid = np.zeros((n_in, n_s), np.int64)
     shape = (sim.B, sim.n_agents, sim.action_dim)
-
-    def roll(steps: int) -> None:
-        for _ in range(steps):
-            r = sim.step(rng.uniform(-1, 1, shape))
-            done = np.nonzero(r.terminated | r.truncated)[0]
-            if done.size:
-                sim.reset(done)
+    thr_cols = {k for k, lab in enumerate(sim.action_labels) if lab in thresholds}
+    source = None
+    expert_id = None
+    if sampler is None:
+        if expert is None:
+            from icwm_mj.experts import load_expert
+            expert = load_expert(env, n_agents=sim.n_agents, obs=obs)
+        expert_id = getattr(expert, "id", type(expert).__name__)
+        source = _MixtureStates(sim, rng, sigmas, expert)
+        source.roll(burnin)
 
     def next_state(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sim.step(u)
         return sim.true_state(), sim.state() == MISSING
 
     for _ in tqdm(range(rounds), desc=f"ground truth {env}/{obs}", disable=not progress):
-        if sampler is None:
-            roll(warmup)
-        else:
+        if source is None:
             sampler(sim, rng)
-        u = rng.uniform(-1, 1, shape) * 0.9       # room for +delta inside the action box
+            u = rng.uniform(-1, 1, shape) * 0.9
+        else:
+            source.roll(warmup)
+            u = source.actions()
         snap = sim.get_state()
-        missing_in = np.concatenate([sim.state() == MISSING, np.zeros((sim.B, n_in - n_s), bool)], axis=1)
+        observed_in = np.concatenate([sim.state() != MISSING, np.ones((sim.B, n_in - n_s), bool)], axis=1)
         base, missing_out = next_state(u)
         for k, name in enumerate(names_in):
             sim.set_state(snap)
@@ -122,14 +249,26 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
                 if not sim.intervene(name, delta):
                     continue
             else:
-                u_k = u.copy().reshape(sim.B, -1)
-                u_k[:, k - n_s] += delta
-                u_k = u_k.reshape(shape)
+                a, c = divmod(k - n_s, sim.action_dim)
+                u_k = u.copy()
+                if c in thr_cols:          # switch across the threshold 0
+                    u_k[:, a, c] = np.where(u[:, a, c] > 0, -1.0, 1.0)
+                else:                      # shift inward so the action stays in [-1, 1]
+                    u_k[:, a, c] = np.where(u[:, a, c] + delta <= 1.0, u[:, a, c] + delta, u[:, a, c] - delta)
             out, _ = next_state(u_k)
-            changed = (out != base) & ~missing_out & ~missing_in[:, k:k + 1]
+            measured = ~missing_out & observed_in[:, k:k + 1]
+            changed = (np.abs(out - base) > atol) & measured
             counts[k] += changed.sum(axis=0)
+            valid[k] += measured.sum(axis=0)
         sim.set_state(snap)
-        sim.step(u)
-    meta = {"env": env, "obs": obs, "n_agents": sim.n_agents, "layout_hash": sim.layout.hash,
-            "seed": seed, "delta": delta, "n_worlds": n_worlds, "rounds": rounds, "warmup": warmup}
-    return CausalGraph(names_in, sim.schema.names, counts, n_worlds * rounds, meta)
+        if source is None:
+            sim.step(u)
+        else:
+            source.step(u)
+    meta = {**key, "expert": expert_id, "sampler": "sigma-mixture" if source is not None else
+            getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL}
+    graph = CausalGraph(names_in, sim.schema.names, counts, valid, n_worlds * rounds, meta)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        graph.save(path)
+    return graph

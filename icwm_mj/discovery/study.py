@@ -1,0 +1,252 @@
+"""Causal discovery on collected datasets, its scores against the ground truth, and the σ study.
+
+* :func:`discover_dataset` runs PCMCI+ or PC with the env's settings (``icwm_mj.envs.settings``)
+  on a dataset's discovery view (``icwm_mj.discovery.view``) and returns a :class:`Discovery`:
+  the tigramite-style result over the view, and the world-model mask over the full model inputs
+  (state + action names) x outputs (state names), derived inputs/outputs gated from their
+  definitions.
+* :func:`graph_scores` scores a discovery against the ground truth's ``typical`` adjacency on the
+  discovery view (derived columns are never scored).
+* :func:`sigma_study` is the paper's σ study (claim C3): σ x observation modes x {PC, PCMCI+} x
+  seeds, one row of metrics per run, resumable (each finished run is a file).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icwm_mj.collect.storage import Dataset
+from icwm_mj.envs.settings import DiscoverySettings, settings_for
+
+from .mask import LaggedMask, lagged_mask
+from .metrics import graph_metrics
+from .pcmci import lagged_pc, pcmciplus
+from .view import DiscoveryView, discovery_view, expand_mask
+
+__all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes",
+           "graph_scores", "sigma_study", "spearman_table"]
+
+ALGORITHMS = ("pcmciplus", "pc")
+STUDY_SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
+METRICS = ("shd", "frobenius_binary", "frobenius", "spectral_binary", "spectral",
+           "normalized_spectral_binary", "normalized_spectral", "auroc", "average_precision")
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """One discovery run.
+
+    Attributes:
+        result: tigramite-style dict (``graph``, ``p_matrix``, ``val_matrix``, ...) over
+            ``view_names`` (columns constant in the data are left out of the run and listed in
+            ``result['dropped']``).
+        view_names: the discovery variables (view states then actions).
+        view_mask: mask over view inputs (view states + actions) x view states; a dropped
+            (constant) variable has p = 1.
+        mask: the world-model mask over the full inputs (state names + action names) x outputs
+            (state names): ``mask.soft`` / ``mask.gate`` are what a model uses.
+        seconds: wall time of the discovery call.
+        algorithm: ``pcmciplus`` or ``pc``.
+        settings: the discovery settings used.
+        view: the discovery view.
+    """
+
+    result: dict
+    view_names: tuple[str, ...]
+    view_mask: LaggedMask
+    mask: LaggedMask
+    seconds: float
+    algorithm: str
+    settings: DiscoverySettings
+    view: DiscoveryView
+
+
+def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: DiscoverySettings) -> dict:
+    if algorithm == "pcmciplus":
+        return pcmciplus(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,
+                         alpha_level=s.alpha_level, ci_test=s.ci_test, max_conds_dim=s.max_conds_dim,
+                         max_conds_py=s.max_conds_py, max_conds_px=s.max_conds_px,
+                         missing_flag=s.missing_flag, var_names=names, progress=False)
+    if algorithm == "pc":
+        res = lagged_pc(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,
+                        ci_test=s.ci_test, max_conds_dim=s.max_conds_dim, missing_flag=s.missing_flag,
+                        var_names=names, progress=False)
+        res["alpha_level"] = s.alpha_level
+        return res
+    raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {algorithm!r}")
+
+
+def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view: DiscoveryView, *,
+                      algorithm: str = "pcmciplus", settings: DiscoverySettings) -> Discovery:
+    """:func:`discover_dataset` on per-episode arrays whose columns are ``names`` (a superset of
+    the view's variables; missing entries equal ``settings.missing_flag``)."""
+    pos = {n: k for k, n in enumerate(names)}
+    absent = [n for n in view.names if n not in pos]
+    if absent:
+        raise KeyError(f"episodes lack discovery-view columns {absent}")
+    cols = [pos[n] for n in view.names]
+    eps = [np.asarray(e, dtype=np.float64)[:, cols] for e in episodes]
+    flat = np.concatenate(eps, axis=0)
+    keep = []
+    for k in range(len(cols)):
+        v = flat[:, k]
+        v = v[v != settings.missing_flag]
+        if v.size and v.min() != v.max():
+            keep.append(k)
+    run_names = [view.names[k] for k in keep]
+    t0 = time.perf_counter()
+    res = _run(algorithm, [e[:, keep] for e in eps], run_names, settings)
+    seconds = time.perf_counter() - t0
+    res["dropped"] = [n for n in view.names if n not in run_names]
+    states = set(view.state_names)
+    ins = [n for n in run_names]
+    outs = [n for n in run_names if n in states]
+    sub = lagged_mask(res, inputs=ins, outputs=outs, alpha=settings.alpha_level, kappa=settings.kappa,
+                      eps=settings.eps, lag=1)
+    # back onto the whole view, p = 1 for dropped (constant) variables
+    vin, vout = list(view.names), list(view.state_names)
+    p = np.ones((len(vin), len(vout)))
+    p[np.ix_([vin.index(n) for n in ins], [vout.index(n) for n in outs])] = sub.p_values
+    view_mask = _mask(vin, vout, p, settings)
+    return Discovery(result=res, view_names=tuple(view.names), view_mask=view_mask,
+                     mask=expand_mask(view_mask, view), seconds=seconds, algorithm=algorithm,
+                     settings=settings, view=view)
+
+
+def _mask(inputs: Sequence[str], outputs: Sequence[str], p: np.ndarray, s: DiscoverySettings) -> LaggedMask:
+    from .mask import soft_mask
+
+    soft = soft_mask(p, s.alpha_level, s.kappa, s.eps)
+    binary = p <= s.alpha_level
+    for a in (p, soft, binary):
+        a.setflags(write=False)
+    return LaggedMask(inputs=tuple(inputs), outputs=tuple(outputs), p_values=p, soft=soft, binary=binary,
+                      alpha=s.alpha_level, kappa=s.kappa, eps=s.eps, lag=1)
+
+
+def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
+                     settings: DiscoverySettings | None = None) -> Discovery:
+    """Run ``algorithm`` (``pcmciplus`` or ``pc``) on ``dataset``'s discovery view with the env's
+    discovery settings (or ``settings``). Each episode keeps its terminal frame (its action
+    columns missing), so transitions into terminal states are seen."""
+    env = dataset.manifest.get("env")
+    if settings is None:
+        if env is None:
+            raise ValueError("dataset.manifest: no 'env' field; pass settings explicitly")
+        settings = settings_for(env).discovery
+    view = discovery_view(dataset.schema, dataset.action_schema)
+    episodes, names = dataset.pcmci_episodes(terminal=True, missing=settings.missing_flag)
+    return discover_episodes(episodes, names, view, algorithm=algorithm, settings=settings)
+
+
+def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
+    """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
+    AUROC and AP of ``discovery``'s view mask against ``truth``'s ``matrix`` (default
+    ``typical``) on the discovery view; plus ``true_edges`` and ``found_edges``."""
+    m = discovery.view_mask
+    true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
+    out = graph_metrics(m, true)
+    out["true_edges"] = float(np.asarray(true, bool).sum())
+    out["found_edges"] = float(m.binary.sum())
+    return out
+
+
+# ---------------------------------------------------------------------- the σ study
+def _row_path(out: Path, obs: str, sigma: float, seed: int, algorithm: str) -> Path:
+    return out / "runs" / f"{obs}-sigma{sigma:.2f}-seed{seed}-{algorithm}.json"
+
+
+def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = None,
+                data_root: str | Path | None = None, obs_modes: Sequence[str] | None = None,
+                sigmas: Sequence[float] = STUDY_SIGMAS, seeds: Sequence[int] = (0, 1, 2, 3, 4),
+                algorithms: Sequence[str] = ALGORITHMS, n_agents: int | None = None,
+                settings: DiscoverySettings | None = None, progress: bool = True,
+                keep_data: bool = True) -> list[dict[str, Any]]:
+    """The σ study of ``env``: for each observation mode, σ and seed, collect D_σ at the
+    ``profile``'s cardinality (``icwm_mj.collect.datasets``), run each algorithm, score it on
+    the discovery view against the ground truth of that observation mode. Returns one row per
+    run (env, obs, sigma, seed, algorithm, seconds, transitions and the :func:`graph_scores`).
+
+    Rows are written to ``out/runs/*.json`` as they finish and reused on a rerun (resume);
+    datasets go to ``data_root`` (default ``data/discovery/ENV/PROFILE``).
+    """
+    from tqdm.auto import tqdm
+
+    from icwm_mj.collect.datasets import PROFILES, CollectSpec, collect, collect_to
+    from icwm_mj.envs.ground_truth import ground_truth_graph
+    from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
+    from icwm_mj.experts import load_expert
+
+    prof = PROFILES[profile]
+    n = n_agents if n_agents is not None else AGENT_COUNTS[env][0]
+    modes = tuple(obs_modes) if obs_modes is not None else ENVS[env].obs_modes
+    out = Path(out) if out is not None else None
+    root = Path(data_root) if data_root is not None else Path("data/discovery") / env / profile
+    s = settings if settings is not None else settings_for(env).discovery
+    rows: list[dict[str, Any]] = []
+    cells = [(o, sg, sd) for o in modes for sg in sigmas for sd in seeds]
+    bar = tqdm(total=len(cells) * len(algorithms), desc=f"sigma study {env}/{profile}", disable=not progress)
+    truths, experts = {}, {}
+    for obs, sigma, seed in cells:
+        paths = {a: _row_path(out, obs, sigma, seed, a) for a in algorithms} if out is not None else {}
+        todo = [a for a in algorithms if not (paths and paths[a].exists())]
+        for a in algorithms:
+            if a not in todo:
+                rows.append(json.loads(paths[a].read_text()))
+                bar.update()
+        if not todo:
+            continue
+        if obs not in truths:
+            truths[obs] = ground_truth_graph(env, obs=obs, n_agents=n_agents)
+            experts[obs] = load_expert(env, n_agents=n_agents, obs=obs)
+        count = prof.train_transitions(env, n, obs)
+        spec = CollectSpec(env, "train", obs, n_agents, sigma, transitions=count, seed=seed, batch=prof.batch)
+        if keep_data:
+            ds = collect_to(root / obs / f"seed{seed}" / f"{spec.stem}.arrow", spec, experts[obs], progress=False)
+        else:
+            ds = collect(spec, experts[obs], progress=False)
+        for a in todo:
+            d = discover_dataset(ds, a, s)
+            row = {"env": env, "n_agents": n, "obs": obs, "sigma": float(sigma), "seed": int(seed),
+                   "algorithm": a, "profile": profile, "transitions": int(ds.n_transitions),
+                   "episodes": int(ds.n_episodes), "seconds": d.seconds, "dropped": d.result["dropped"],
+                   "settings": dataclasses.asdict(s), **graph_scores(d, truths[obs])}
+            if out is not None:
+                from icwm_mj.io import atomic_write_text
+                atomic_write_text(paths[a], json.dumps(row, indent=1, default=float))
+            rows.append(row)
+            bar.update()
+    bar.close()
+    return rows
+
+
+def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRICS) -> list[dict[str, Any]]:
+    """Spearman(σ, metric) with its two-sided p-value per env x obs x algorithm x metric, over
+    every run (all seeds)."""
+    from scipy.stats import spearmanr
+
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["env"], r["obs"], r["algorithm"]), []).append(r)
+    out = []
+    for (env, obs, alg), rs in sorted(groups.items()):
+        sig = np.array([r["sigma"] for r in rs])
+        for m in metrics:
+            v = np.array([r[m] for r in rs], dtype=float)
+            ok = np.isfinite(v)
+            if ok.sum() < 3 or np.unique(sig[ok]).size < 2 or np.unique(v[ok]).size < 2:
+                rho, p = float("nan"), float("nan")
+            else:
+                res = spearmanr(sig[ok], v[ok])
+                rho, p = float(res.statistic), float(res.pvalue)
+            out.append({"env": env, "obs": obs, "algorithm": alg, "metric": m, "rho": rho, "p": p,
+                        "n": int(ok.sum())})
+    return out

@@ -1,0 +1,145 @@
+"""The discovery view: the minimal physical variables causal discovery runs on, chosen by schema
+tags, and the way a mask over it extends to every model input and output.
+
+* **view** (discovered and scored): dynamic state variables tagged position, velocity, heading,
+  door (door *states*; door positions are fixed by the layout) or controller (hidden controller
+  state that the dynamics carry, e.g. a PID integrator), plus every action component.
+* **derived** (left out of discovery and scoring): exact functions of view variables and of
+  layout constants. Their definitions, by tag:
+
+  - ``goal`` ``agent{i}.goal{j}.dx/dy = pos_i - goal_j`` (goals are static within an episode):
+    computed from ``agent{i}.x`` / ``agent{i}.y``;
+  - ``lidar`` ``agent{i}.lidarKK``: distance along a ray from agent i to the nearest other
+    agent: computed from every agent's x and y;
+  - ``relative`` ``rel.dx/dy = |x_0 - x_1|``, ``|y_0 - y_1|``: computed from every agent's x / y.
+
+  Such columns break faithfulness (e.g. ``agent0.x - agent1.x = agent0.goal0.dx -
+  agent1.goal0.dx`` exactly), so they never enter a CI test.
+* **static** (``dynamic=False``, e.g. a door's closed position): constant within a layout; no
+  edges in or out.
+
+:func:`expand_mask` turns a mask over the view into one over the full model inputs (state
+names + action names) x outputs (state names): a derived input d is open for output o where
+any variable d is computed from is a parent of o (``Γ[d, o] = max_s Γ[s, o]``, p = min p); a
+derived output d has the parents of what it is computed from (``Γ[i, d] = max_s Γ[i, s]``);
+static variables get p = 1 (Γ ≈ 0) in both roles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from icwm_mj.envs.schema import Schema
+
+from .mask import LaggedMask, soft_mask
+
+__all__ = ["VIEW_TAGS", "DERIVED_TAGS", "DiscoveryView", "discovery_view", "expand_mask",
+           "expand_matrix"]
+
+VIEW_TAGS = ("position", "velocity", "heading", "door", "controller")
+DERIVED_TAGS = ("goal", "lidar", "relative")
+
+
+@dataclass(frozen=True)
+class DiscoveryView:
+    """Which model variables discovery sees, and how the others follow from them.
+
+    Attributes:
+        state_names: view state variables, in schema order.
+        action_names: every action component, in action-schema order.
+        derived: derived state variable -> the view variables it is computed from.
+        static: state variables fixed by the layout.
+        all_state: every state variable (the model's outputs), in schema order.
+    """
+
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    derived: dict[str, tuple[str, ...]]
+    static: tuple[str, ...]
+    all_state: tuple[str, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The discovery variables: view states then actions (the columns handed to PCMCI+)."""
+        return self.state_names + self.action_names
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """Full model inputs: every state variable then every action component."""
+        return self.all_state + self.action_names
+
+    def sources(self, name: str) -> tuple[str, ...]:
+        """The view variables behind model variable ``name`` (itself for a view variable)."""
+        if name in self.derived:
+            return self.derived[name]
+        if name in self.static:
+            return ()
+        if name in self.state_names or name in self.action_names:
+            return (name,)
+        raise KeyError(f"{name!r}: not a variable of this view's schemas")
+
+
+def discovery_view(schema: Schema, action_schema: Schema) -> DiscoveryView:
+    """The discovery view of an env's state and action schemas (see the module doc)."""
+    view, derived, static = [], {}, []
+    positions = [v for v in schema if v.tag == "position" and v.dynamic and v.agent is not None]
+    for v in schema:
+        if not v.dynamic:
+            static.append(v.name)
+        elif v.tag in VIEW_TAGS:
+            view.append(v.name)
+        elif v.tag == "goal":
+            axis = v.name.rsplit(".", 1)[1]            # dx / dy
+            src = f"agent{v.agent}.{axis[1:]}"
+            derived[v.name] = (src,)
+        elif v.tag == "lidar":
+            derived[v.name] = tuple(p.name for p in positions)
+        elif v.tag == "relative":
+            axis = v.name.rsplit(".", 1)[1][1:]        # rel.dx -> x
+            derived[v.name] = tuple(p.name for p in positions if p.name.endswith("." + axis))
+        else:
+            raise ValueError(f"schema variable {v.name!r}: tag {v.tag!r} has no discovery-view rule "
+                             f"(view tags {VIEW_TAGS}, derived tags {DERIVED_TAGS})")
+    names = set(view)
+    for d, src in derived.items():
+        missing = [s for s in src if s not in names]
+        if missing or not src:
+            raise ValueError(f"derived variable {d!r}: its sources {missing or src} are not in the view")
+    return DiscoveryView(tuple(view), tuple(action_schema.names), derived, tuple(static),
+                         tuple(schema.names))
+
+
+def expand_matrix(values: np.ndarray, view_inputs: Sequence[str], view_outputs: Sequence[str],
+                  view: DiscoveryView, *, fill: float, reduce=np.minimum) -> np.ndarray:
+    """(n_inputs, n_outputs) over ``view.inputs`` x ``view.all_state`` from a matrix over the
+    view: each entry reduces (``reduce``, default min: for p-values) over the sources of its
+    input and of its output; entries without sources are ``fill``."""
+    vi = {n: k for k, n in enumerate(view_inputs)}
+    vo = {n: k for k, n in enumerate(view_outputs)}
+    m = np.asarray(values, dtype=np.float64)
+    out = np.full((len(view.inputs), len(view.all_state)), float(fill))
+    col_src = [[vo[s] for s in view.sources(o) if s in vo] for o in view.all_state]
+    for a, name in enumerate(view.inputs):
+        rows = [vi[s] for s in view.sources(name) if s in vi]
+        if not rows:
+            continue
+        r = reduce.reduce(m[rows], axis=0)             # (n_view_outputs,)
+        for b, cols in enumerate(col_src):
+            if cols:
+                out[a, b] = reduce.reduce(r[cols])
+    return out
+
+
+def expand_mask(mask: LaggedMask, view: DiscoveryView) -> LaggedMask:
+    """The world-model mask over the full inputs x outputs from a mask over the view."""
+    p = expand_matrix(mask.p_values, mask.inputs, mask.outputs, view, fill=1.0)
+    soft = soft_mask(p, mask.alpha, mask.kappa, mask.eps)
+    for a in (p, soft):
+        a.setflags(write=False)
+    binary = p <= mask.alpha
+    binary.setflags(write=False)
+    return LaggedMask(inputs=view.inputs, outputs=view.all_state, p_values=p, soft=soft,
+                      binary=binary, alpha=mask.alpha, kappa=mask.kappa, eps=mask.eps, lag=mask.lag)
