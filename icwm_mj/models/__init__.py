@@ -4,13 +4,14 @@ Quick use::
 
     from icwm_mj.models import ICWM, ModelConfig, TrainConfig, Transitions, load_model
     model = ICWM(ModelConfig(n_agents=2), TrainConfig(seed=0)).fit(train, val, mask=gamma)
-    s_next = model.predict(states, actions)
+    s_next = model.predict(states, actions)      # s_t + Δ̂, derived outputs rebuilt from positions
     model.save("runs/icwm"); same = load_model("runs/icwm")
 """
 
-from icwm_mj.models.base import ModelConfig, WorldModel, load_model
+from icwm_mj.models.base import ModelConfig, WorldModel, capacity_matched_width, load_model, mlp_params
 from icwm_mj.models.cvae import CVAE
 from icwm_mj.models.data import Transitions
+from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
 from icwm_mj.models.flow import FlowConfig, SpineCloud, UncertaintySummary, cloud_widths, summarize_uncertainty
 from icwm_mj.models.gates import GATE_KINDS, prepare_mask
@@ -29,8 +30,8 @@ def make_model(kind: str, config: ModelConfig = ModelConfig(), train: TrainConfi
 
 
 __all__ = [
-    "AWM", "BCWM", "CVAE", "FOCUS", "GATE_KINDS", "ICWM", "MODEL_KINDS", "RICWM", "CheckpointError",
+    "AWM", "BCWM", "CVAE", "DerivedOutputs", "FOCUS", "GATE_KINDS", "ICWM", "MODEL_KINDS", "RICWM", "CheckpointError",
     "ConfigError", "DatasetError", "FlowConfig", "MaskError", "ModelConfig", "NotFittedError", "SpineCloud",
-    "TrainConfig", "TrainRecord", "Transitions", "UncertaintySummary", "WorldModel", "cloud_widths",
-    "load_model", "make_model", "prepare_mask", "summarize_uncertainty",
+    "TrainConfig", "TrainRecord", "Transitions", "UncertaintySummary", "WorldModel", "capacity_matched_width",
+    "cloud_widths", "load_model", "mlp_params", "make_model", "prepare_mask", "summarize_uncertainty",
 ]

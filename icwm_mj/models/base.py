@@ -110,10 +110,11 @@ def _sha256(data: bytes) -> str:
 
 
 class WorldModel:
-    """Base class: standardization, batched training, prediction, checkpoints.
+    """Base class: targets, standardization, batched training, prediction, checkpoints.
 
     Subclasses set ``kind``, ``mask_policy`` (``"none"``, ``"optional"``, ``"required"``,
-    ``"binary"``) and ``default_epochs``, and implement ``_build_core``, ``_loss`` and ``_forward``.
+    ``"binary"``) and ``default_epochs``, and implement ``_build_core``, ``_loss`` and ``_forward``
+    (``_val_loss`` defaults to the deterministic form of ``_loss``: the selection score is the loss).
     """
 
     kind: ClassVar[str] = ""
@@ -138,22 +139,28 @@ class WorldModel:
         self.record: TrainRecord | None = None
         self.state_names: tuple[str, ...] = ()
         self.action_names: tuple[str, ...] = ()
+        self.derived: DerivedOutputs | None = None
         self.device = torch.device("cpu")
         self._stats: dict[str, torch.Tensor] = {}
         self._noise: torch.Generator | None = None  # C-VAE sampling during training
 
     # ---- subclass hooks -------------------------------------------------------------------------
-    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+    def _build_core(self, d_s: int, d_a: int, d_out: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
+        """K member networks from ``d_s + d_a`` inputs to ``d_out`` (the physical outputs)."""
         raise NotImplementedError
 
     def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Per-member training loss ``(K,)`` for member batches x ``(K, B, ...)``, y ``(K, B, d_s)``."""
+        """Per-member training loss ``(K,)`` for member batches x ``(K, B, ...)``, y ``(K, B, d_out)``."""
         raise NotImplementedError
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Deterministic standardized prediction ``(K, B, d_s)`` for ``x (K, B, ...)``."""
+        """Deterministic standardized prediction ``(K, B, d_out)`` for ``x (K, B, ...)``."""
         raise NotImplementedError
+
+    def _val_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Per-member validation loss ``(K,)`` (summed over batch rows) for ``x (K, B, ...)``."""
+        return ((self._forward(x) - y) ** 2).mean(dim=2).sum(dim=1)
 
     # ---- inputs ---------------------------------------------------------------------------------
     @property
@@ -167,6 +174,20 @@ class WorldModel:
     @property
     def d_a(self) -> int:
         return len(self.action_names)
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """Indices of the state columns the network predicts (the rest are rebuilt)."""
+        if self.derived is None:
+            raise NotFittedError(f"{self.kind}: call fit() or load() first")
+        return self.derived.physical
+
+    @property
+    def n_params(self) -> int:
+        """Trainable parameters of one ensemble member."""
+        if self.core is None:
+            raise NotFittedError(f"{self.kind}: call fit() or load() first")
+        return sum(p.numel() for p in self.core.parameters()) // self.n_members
 
     def _raw_inputs(self, states: np.ndarray, actions: np.ndarray,
                     history: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
@@ -194,13 +215,36 @@ class WorldModel:
         x = torch.as_tensor(raw, dtype=torch.float32, device=self.device)
         return (x - self._stats["x_mean"]) / self._stats["x_std"]
 
+    def _base(self, states: np.ndarray) -> np.ndarray:
+        """``(n, d_out)`` what the network's output is added to: b(s_t) (residual) or 0."""
+        if not self.config.residual:
+            return np.zeros((states.shape[0], len(self.outputs)))
+        return residual_base(states)[:, self.outputs]
+
+    def _targets(self, states: np.ndarray, next_states: np.ndarray) -> np.ndarray:
+        """``(n, d_out)`` raw training targets: Δ = s_{t+1} - b(s_t) on the physical outputs."""
+        return next_states[:, self.outputs] - self._base(states)
+
+    def _standardize_y(self, y: np.ndarray) -> torch.Tensor:
+        t = torch.as_tensor(y, dtype=torch.float32, device=self.device)
+        return (t - self._stats["y_mean"]) / self._stats["y_std"]
+
+    def _decode(self, y: torch.Tensor, states: np.ndarray) -> np.ndarray:
+        """Standardized outputs ``(..., n, d_out)`` -> full next states ``(..., n, d_s)`` in physical units."""
+        raw = (y * self._stats["y_std"] + self._stats["y_mean"]).cpu().numpy().astype(np.float64)
+        phys = raw + self._base(states)
+        flat = phys.reshape(-1, *phys.shape[-2:])
+        full = np.stack([self.derived.complete(states, p) for p in flat])
+        return full.reshape(*phys.shape[:-1], self.d_s)
+
     # ---- public API -----------------------------------------------------------------------------
-    def fit(self, train: Transitions, val: Transitions, mask: np.ndarray | None = None) -> "WorldModel":
+    def fit(self, train: Transitions, val: Transitions, mask: object | None = None) -> "WorldModel":
         """Train on ``train``, validate each epoch on ``val``; returns self.
 
         Args:
             train, val: transitions with the same variable names.
-            mask: None, ``(d_s + d_a,)`` input gate or ``(d_s + d_a, d_s)`` input×output mask in [0, 1].
+            mask: None, a ``(d_s + d_a,)`` input gate, a ``(d_s + d_a, d_s)`` input×output mask in
+                [0, 1], or a discovery ``LaggedMask`` (its ``soft`` Γ, aligned by variable names).
         """
         for name, data in (("train", train), ("val", val)):
             if not isinstance(data, Transitions):
@@ -212,54 +256,59 @@ class WorldModel:
             raise MaskError(f"mask: {self.kind} is the dense baseline and takes no mask")
         if self.mask_policy in ("required", "binary") and mask is None:
             raise MaskError(f"mask: {self.kind} needs a causal mask")
-        self.gate = prepare_mask(mask, d_s + d_a, d_s, self.config.gate,
-                                 require_binary=self.mask_policy == "binary")
         self.state_names, self.action_names = train.state_names, train.action_names
+        self.derived = DerivedOutputs(train.state_names, rebuild=self.config.derived)
+        mask = align_mask(mask, train.input_names, train.state_names)
+        self.gate = prepare_mask(mask, d_s + d_a, d_s, self.config.gate,
+                                 require_binary=self.mask_policy == "binary", outputs=self.outputs)
         cfg = self.train_config
         torch.set_num_threads(cfg.n_threads)
         self.device = resolve_device(cfg.device)
 
         raw_x = self._raw_inputs(train.states, train.actions, self.history_for(train))
         flat = raw_x if raw_x.ndim == 2 else raw_x[:, -1]
-        y_std = train.next_states.std(axis=0)
+        y_raw = self._targets(train.states, train.next_states)
+        y_std = y_raw.std(axis=0)
         x_std = flat.std(axis=0)
+        s_std = train.next_states.std(axis=0)
         self._stats = {
             "x_mean": torch.tensor(flat.mean(axis=0), dtype=torch.float32),
             "x_std": torch.tensor(np.where(x_std > 1e-8, x_std, 1.0), dtype=torch.float32),
-            "y_mean": torch.tensor(train.next_states.mean(axis=0), dtype=torch.float32),
-            "y_std": torch.tensor(np.where(y_std > 1e-8, y_std, 1.0), dtype=torch.float32),
+            "y_mean": torch.tensor(y_raw.mean(axis=0), dtype=torch.float32),
+            "y_std": torch.tensor(np.where(y_std > 1e-12, y_std, 1.0), dtype=torch.float32),
+            "s_std": torch.tensor(np.where(s_std > 1e-8, s_std, 1.0), dtype=torch.float32),
         }
         self._stats = {k: v.to(self.device) for k, v in self._stats.items()}
         gens = member_generators(cfg.seed, self.n_members)
         gate_t = None if self.gate is None else torch.tensor(self.gate)
-        self.core = self._build_core(d_s, d_a, gate_t, gens).to(self.device)
+        self.core = self._build_core(d_s, d_a, len(self.outputs), gate_t, gens).to(self.device)
         self._noise = torch.Generator(device=self.device).manual_seed(cfg.seed)
 
         x_tr = self._standardize_x(raw_x)
-        y_tr = self._standardize_y(train.next_states)
+        y_tr = self._standardize_y(y_raw)
         x_va = self._standardize_x(self._raw_inputs(val.states, val.actions, self.history_for(val)))
-        y_va = self._standardize_y(val.next_states)
+        y_va = self._standardize_y(self._targets(val.states, val.next_states))
         k = self.n_members
 
         def batch_loss(rows: torch.Tensor) -> torch.Tensor:
             return self._loss(x_tr[rows], y_tr[rows])
 
         def val_score() -> torch.Tensor:
-            pred = self._chunked_forward(x_va)
-            return ((pred - y_va) ** 2).mean(dim=(1, 2))
+            total = torch.zeros(k, device=self.device)
+            for i in range(0, x_va.shape[0], _PREDICT_CHUNK):
+                xb, yb = x_va[i:i + _PREDICT_CHUNK], y_va[i:i + _PREDICT_CHUNK]
+                total += self._val_loss(xb.unsqueeze(0).expand(k, *xb.shape), yb.unsqueeze(0).expand(k, *yb.shape))
+            return total / x_va.shape[0]
 
         epochs = cfg.epochs or self.default_epochs
         self.record = run_training(self.core, k, train.n, batch_loss, val_score, gens, epochs, cfg,
                                    self.device, desc=f"{self.kind} x{k}")
+        self.record.n_params = self.n_params
         self.core.eval()
         return self
 
-    def _standardize_y(self, y: np.ndarray) -> torch.Tensor:
-        t = torch.as_tensor(y, dtype=torch.float32, device=self.device)
-        return (t - self._stats["y_mean"]) / self._stats["y_std"]
-
     def _chunked_forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x (n, ...)`` standardized -> ``(K, n, d_s)`` standardized, in chunks, no grad."""
+        """``x (n, ...)`` standardized -> ``(K, n, d_out)`` standardized, in chunks, no grad."""
         outs = []
         with torch.no_grad():
             for i in range(0, x.shape[0], _PREDICT_CHUNK):
@@ -275,13 +324,16 @@ class WorldModel:
         """
         states, actions = self._check_arrays(states, actions)
         x = self._standardize_x(self._raw_inputs(states, actions, history))
-        y = self._chunked_forward(x) * self._stats["y_std"] + self._stats["y_mean"]
-        return y.cpu().numpy().astype(np.float64)
+        return self._decode(self._chunked_forward(x), states)
 
     def predict(self, states: np.ndarray, actions: np.ndarray,
                 history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """ŝ_{t+1} ``(n, d_s)``: the mean over ensemble members."""
-        return self.predict_members(states, actions, history).mean(axis=0)
+        """ŝ_{t+1} ``(n, d_s)``: the mean over ensemble members (derived outputs rebuilt from it)."""
+        members = self.predict_members(states, actions, history)
+        if self.n_members == 1:
+            return members[0]
+        states = np.asarray(states, dtype=np.float64)
+        return self.derived.complete(states, members.mean(axis=0)[:, self.outputs])
 
     def predict_dataset(self, data: Transitions) -> np.ndarray:
         """ŝ_{t+1} ``(n, d_s)`` for every row of ``data`` (history rebuilt from its episodes)."""
@@ -289,12 +341,18 @@ class WorldModel:
             raise DatasetError("data: variable names differ from the model's")
         return self.predict(data.states, data.actions, self.history_for(data))
 
+    def predict_dataset_members(self, data: Transitions) -> np.ndarray:
+        """Each member's ŝ_{t+1} ``(K, n, d_s)`` for every row of ``data``."""
+        if (data.state_names, data.action_names) != (self.state_names, self.action_names):
+            raise DatasetError("data: variable names differ from the model's")
+        return self.predict_members(data.states, data.actions, self.history_for(data))
+
     @property
     def target_std(self) -> np.ndarray:
         """``(d_s,)`` training std of s_{t+1} (the unit of "normalized" widths)."""
         if self.core is None:
             raise NotFittedError(f"{self.kind}: call fit() or load() first")
-        return self._stats["y_std"].cpu().numpy().astype(np.float64)
+        return self._stats["s_std"].cpu().numpy().astype(np.float64)
 
     # ---- checkpoints ----------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
@@ -315,9 +373,11 @@ class WorldModel:
             "train_config": asdict(self.train_config),
             "state_names": list(self.state_names),
             "action_names": list(self.action_names),
+            "derived": {**self.derived.to_dict(), **self.derived.describe()},
             "mask": None if self.gate is None else {
                 "shape": list(self.gate.shape), "values": self.gate.astype(float).tolist(),
                 "sha256": _sha256(self.gate.tobytes())},
+            "n_params": self.n_params,
             "record": asdict(self.record),
             "weights_sha256": _sha256(blob),
         }
@@ -350,6 +410,8 @@ class WorldModel:
         model = cls(model_cfg, train_cfg)
         model.state_names = tuple(manifest["state_names"])
         model.action_names = tuple(manifest["action_names"])
+        d = manifest["derived"]
+        model.derived = DerivedOutputs(model.state_names, d["agent_radius"], d["lidar_range"], d["rebuild"])
         mask = manifest["mask"]
         model.gate = None if mask is None else np.asarray(mask["values"], dtype=np.float32).reshape(mask["shape"])
         if model.gate is not None and _sha256(model.gate.tobytes()) != mask["sha256"]:
@@ -359,7 +421,7 @@ class WorldModel:
         tensors = torch.load(io.BytesIO(blob), map_location=model.device, weights_only=True)
         gens = member_generators(0, model.n_members)
         gate_t = None if model.gate is None else torch.tensor(model.gate)
-        model.core = model._build_core(model.d_s, model.d_a, gate_t, gens).to(model.device)
+        model.core = model._build_core(model.d_s, model.d_a, len(model.outputs), gate_t, gens).to(model.device)
         model.core.load_state_dict(tensors["core"])
         model.core.eval()
         model._stats = {k: v.to(model.device) for k, v in tensors["stats"].items()}
@@ -370,3 +432,18 @@ class WorldModel:
 def load_model(path: str | os.PathLike, device: str = "auto") -> WorldModel:
     """Load any world-model checkpoint directory."""
     return WorldModel.load(path, device)
+
+
+def mlp_params(d_in: int, width: int, n_hidden_layers: int, d_out: int) -> int:
+    """Parameters of one ReLU MLP ``d_in -> width (x n_hidden_layers) -> d_out`` (weights + biases)."""
+    sizes = [d_in] + [width] * n_hidden_layers + [d_out]
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def capacity_matched_width(n_params: int, d_in: int, d_out: int, n_hidden_layers: int = 3) -> int:
+    """The smallest hidden width whose dense MLP has at least ``n_params`` parameters (an AWM as
+    large as, e.g., a matrix-gate model's d_out per-output networks together)."""
+    width = 1
+    while mlp_params(d_in, width, n_hidden_layers, d_out) < n_params:
+        width += 1
+    return width

@@ -4,10 +4,11 @@
     z_{t+1} = ReLU(W_z (z_t ⊙ C) + W_a a_t + b_z) + ε,  ε ~ N(0, σ_ε² I)      (causal transition)
     ŝ_{t+1} = MLP^(3)(z_{t+1})                                                (decoder)
 
-The latent has one coordinate per state variable (d_z = d_s) so the state block of the mask can be
-injected: with the input gate ``z ⊙ γ_s`` (γ_s = the mask's state entries, paper), with the matrix
+z_t has one coordinate per state variable (d_z = d_s) and z_{t+1} one per predicted (physical)
+output, so the mask's state block can be injected: with the input gate ``z ⊙ γ_s`` (γ_s = the mask's state entries, paper), with the matrix
 gate the weights are masked, ``W_z ⊙ Γ_ss`` and ``W_a ⊙ Γ_as``. The loss is the negative ELBO
-``Σ_d (ŝ - s)² + β KL(q || N(0, I))`` on standardized targets. ``predict`` is the deterministic
+``Σ_d (Δ̂ - Δ)² + β KL(q || N(0, I))`` on the standardized residual targets (the validation score is
+the same loss on the deterministic path). ``predict`` is the deterministic
 path (z = μ, ε = 0); :meth:`CVAE.sample` draws from the latent posterior for uncertainty summaries.
 """
 
@@ -23,18 +24,18 @@ from icwm_mj.models.gates import is_matrix
 
 
 class CVAECore(nn.Module):
-    """K causal VAEs: ``(K, B, d_s + d_a)`` standardized inputs -> ``(K, B, d_s)`` and KL ``(K, B)``."""
+    """K causal VAEs: ``(K, B, d_s + d_a)`` standardized inputs -> ``(K, B, d_out)`` and KL ``(K, B)``."""
 
-    def __init__(self, d_s: int, d_a: int, hidden: int, n_layers: int, gate: torch.Tensor | None,
+    def __init__(self, d_s: int, d_a: int, d_out: int, hidden: int, n_layers: int, gate: torch.Tensor | None,
                  noise: float, generators: list[torch.Generator]) -> None:
         super().__init__()
         self.d_s, self.noise = d_s, noise
         matrix = is_matrix(gate)
         self.register_buffer("latent_gate", gate[:d_s] if gate is not None and not matrix else None)
         self.encoder = GroupedMLP(generators, 1, [d_s + d_a] + [hidden] * n_layers + [2 * d_s])
-        self.w_z = GroupedLinear(generators, 1, d_s, d_s, weight_mask=gate[:d_s] if matrix else None)
-        self.w_a = GroupedLinear(generators, 1, d_a, d_s, bias=False, weight_mask=gate[d_s:] if matrix else None)
-        self.decoder = GroupedMLP(generators, 1, [d_s] + [hidden] * n_layers + [d_s])
+        self.w_z = GroupedLinear(generators, 1, d_s, d_out, weight_mask=gate[:d_s] if matrix else None)
+        self.w_a = GroupedLinear(generators, 1, d_a, d_out, bias=False, weight_mask=gate[d_s:] if matrix else None)
+        self.decoder = GroupedMLP(generators, 1, [d_out] + [hidden] * n_layers + [d_out])
 
     def forward(self, x: torch.Tensor, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor]:
         """Sample the posterior and ε when ``generator`` is given, else the mean path (z = μ, ε = 0)."""
@@ -59,9 +60,9 @@ class CVAE(WorldModel):
     mask_policy = "optional"
     default_epochs = 100
 
-    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+    def _build_core(self, d_s: int, d_a: int, d_out: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
-        return CVAECore(d_s, d_a, self.config.hidden, self.config.n_hidden_layers, gate,
+        return CVAECore(d_s, d_a, d_out, self.config.hidden, self.config.n_hidden_layers, gate,
                         self.config.transition_noise, generators)
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -70,6 +71,10 @@ class CVAE(WorldModel):
     def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         pred, kl = self.core(x, self._noise)
         return (((pred - y) ** 2).sum(dim=-1) + self.config.kl_weight * kl).mean(dim=1)
+
+    def _val_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        pred, kl = self.core(x, None)
+        return (((pred - y) ** 2).sum(dim=-1) + self.config.kl_weight * kl).sum(dim=1)
 
     def sample(self, states: np.ndarray, actions: np.ndarray,
                history: tuple[np.ndarray, np.ndarray] | None = None, n_draws: int = 1000,
@@ -91,6 +96,5 @@ class CVAE(WorldModel):
                 xb = x[i:i + chunk]
                 rep = xb.unsqueeze(0).expand(n_draws, *xb.shape).reshape(-1, xb.shape[-1])
                 pred, _ = self.core(rep.unsqueeze(0).expand(k, *rep.shape), gen)
-                pred = pred.reshape(k, n_draws, xb.shape[0], -1)[member, draw]
-                out.append(pred * self._stats["y_std"] + self._stats["y_mean"])
-        return torch.cat(out, dim=1).cpu().numpy().astype(np.float64)
+                out.append(pred.reshape(k, n_draws, xb.shape[0], -1)[member, draw])
+        return self._decode(torch.cat(out, dim=1), states)

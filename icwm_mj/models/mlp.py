@@ -1,6 +1,7 @@
 """The MLP world models: AWM, FOCUS, BC-WM and ICWM (paper Appendix "Baseline Architectures").
 
-All four are ŝ_{t+1} = MLP_3(x_t ⊙ C) with 3 hidden layers of 32 units per agent; they differ only
+All four are ŝ_{t+1} = s_t + MLP_3(x_t ⊙ C) (the residual form, :mod:`icwm_mj.models.base`) with 3
+hidden layers of 32 units per agent; they differ only
 in the mask they accept (the data they are trained on is the caller's choice: the paper trains FOCUS
 and BC-WM on σ = 0 data):
 
@@ -40,10 +41,10 @@ class MLPCore(nn.Module):
 
 
 class _MLPWorldModel(WorldModel):
-    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+    def _build_core(self, d_s: int, d_a: int, d_out: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
         hidden = self.config.output_hidden if is_matrix(gate) else self.config.hidden
-        return MLPCore(d_s + d_a, d_s, hidden, self.config.n_hidden_layers, gate, generators)
+        return MLPCore(d_s + d_a, d_out, hidden, self.config.n_hidden_layers, gate, generators)
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.core(x)

@@ -72,9 +72,9 @@ class RICWM(WorldModel):
     def history_for(self, data: Transitions) -> tuple[np.ndarray, np.ndarray] | None:
         return data.history(self.config.lag) if self.config.lag > 0 else None
 
-    def _build_core(self, d_s: int, d_a: int, gate: torch.Tensor | None,
+    def _build_core(self, d_s: int, d_a: int, d_out: int, gate: torch.Tensor | None,
                     generators: list[torch.Generator]) -> nn.Module:
-        return RecurrentCore(d_s + d_a, d_s, self.config.lstm_hidden, self.config.head_layers, gate, generators)
+        return RecurrentCore(d_s + d_a, d_out, self.config.lstm_hidden, self.config.head_layers, gate, generators)
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.core(x)

@@ -26,9 +26,10 @@ class TrainConfig:
     Attributes:
         epochs: passes over the training set; None = the model's paper default (50, C-VAE 100).
         lr: Adam learning rate (paper: 1e-3).
-        batch_size: rows per mini-batch and member.
-        patience: early stopping: stop once no member improved its validation score for this many
-            epochs and restore each member's best epoch; None = run all epochs, keep the last weights.
+        batch_size: rows per mini-batch and member (paper's motivation study: 128).
+        patience: early stopping on the validation loss: stop once no member improved for this many
+            epochs; each member's best epoch is restored and recorded. None = run all epochs and keep
+            the last weights (the paper's fixed budget, nothing restored).
         seed: member k is seeded with ``seed + k`` (initialization and shuffling).
         ensemble_size: K members trained together in one batched pass.
         n_threads: torch intra-op threads set at the start of ``fit``.
@@ -38,8 +39,8 @@ class TrainConfig:
 
     epochs: int | None = None
     lr: float = 1e-3
-    batch_size: int = 256
-    patience: int | None = None
+    batch_size: int = 128
+    patience: int | None = 10
     seed: int = 0
     ensemble_size: int = 1
     n_threads: int = 1
@@ -67,9 +68,10 @@ class TrainConfig:
 class TrainRecord:
     """What happened during training (stored in the checkpoint manifest).
 
-    ``train_loss[e][k]`` / ``val_score[e][k]``: epoch e, member k (validation score: the MSE in standardized
-    units, mean over dims, for world models; the NLL for clouds). ``best_epoch[k]``: the epoch
-    (0-based) whose weights member k keeps.
+    ``train_loss[e][k]`` / ``val_score[e][k]``: epoch e, member k (validation score: the training loss
+    evaluated on the validation set, i.e. the standardized residual MSE over the predicted outputs
+    for world models (the deterministic ELBO for the C-VAE); the NLL for clouds). ``best_epoch[k]``:
+    the epoch (0-based) whose weights member k keeps. ``n_params``: trainable parameters per member.
     """
 
     epochs_run: int = 0
@@ -78,6 +80,7 @@ class TrainRecord:
     best_epoch: list[int] = field(default_factory=list)
     stopped_early: bool = False
     seconds: float = 0.0
+    n_params: int = 0
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainRecord":

@@ -73,9 +73,11 @@ def test_early_stopping_is_recorded_and_restores_the_best_epoch(small_split) -> 
     best = rec.best_epoch[0]
     assert rec.epochs_run - 1 - best >= 3
     assert rec.val_score[best][0] == min(v[0] for v in rec.val_score)
-    std = model.target_std
-    vmse = (((model.predict_dataset(val) - val.next_states) / std) ** 2).mean()
-    np.testing.assert_allclose(vmse, rec.val_score[best][0], rtol=1e-4)
+    # the selection score is the training loss: the standardized residual MSE of the restored weights
+    delta_std = (train.next_states - train.states).std(axis=0)
+    vmse = ((((model.predict_dataset(val) - val.next_states) / delta_std) ** 2).mean())
+    np.testing.assert_allclose(vmse, rec.val_score[best][0], rtol=1e-3)
+    assert rec.n_params == model.n_params == (5 * 32 + 32) + 2 * (32 * 32 + 32) + (32 * 2 + 2)
 
 
 def test_matrix_gate_output_ignores_closed_inputs(small_split) -> None:
