@@ -1,0 +1,141 @@
+"""A viser viewer for scenes, datasets and recorded replays, and headless replays of error densities.
+
+    python -m tools.view PATH [--host 127.0.0.1] [--port 8080] [--model DIR]
+    python -m tools.view DATASET.arrow --episode 3 --record OUT.viser --html OUT.html [--model DIR]
+    python -m tools.view --density PROBE.arrow [PROBE2.arrow] --model 0.01=DIR --model 0.5=DIR [--html OUT.html]
+
+PATH is a layout spec (``.toml``, e.g. from ``tools.layouts --spec``), an exported MJCF (``.xml``),
+a dataset (``.arrow`` with its ``.json`` manifest) or a recorded replay (``.viser``). The scene is
+drawn from the MuJoCo model itself: walls, doors with their opening, agents with their colours
+and headings, goals and lidar rays from the state. Datasets replay with an episode picker, a
+timeline, play/pause, speed, trails and a side panel of the state's named values and the actions;
+``--model DIR`` adds a world model's prediction (translucent agents) and its per-step error.
+
+The server listens on 127.0.0.1 unless ``--host`` says otherwise, refuses a port in use (``--port
+0`` takes any free one), prints the URL it really bound and stops cleanly on Ctrl-C. With
+``--record`` / ``--html`` nothing is served: the replay is written (the HTML is self-contained and
+opens from disk). ``--density`` replays grid-probe error maps of one model per σ over the scene,
+σ as the timeline. ``--screenshot OUT.png`` (with ``--html``) photographs the HTML in headless
+Chromium. Errors (bad path, unknown file kind, busy port) exit with status 2 and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from icwm_mj.viz.replay import DEFAULT_HOST, DEFAULT_PORT, ViewError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m tools.view", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n".join(__doc__.splitlines()[2:5]))
+    p.add_argument("path", nargs="?", type=Path, help="layout .toml, MJCF .xml, dataset .arrow or .viser recording")
+    p.add_argument("--host", default=DEFAULT_HOST, help=f"interface to listen on (default {DEFAULT_HOST})")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; 0: any free port)")
+    p.add_argument("--model", action="append", default=[], metavar="[SIGMA=]DIR",
+                   help="world-model checkpoint; with --density repeat it, one per sigma")
+    p.add_argument("--episode", type=int, default=0, help="episode to record / show first (default 0)")
+    p.add_argument("--record", type=Path, metavar="OUT.viser", help="write a .viser recording instead of serving")
+    p.add_argument("--html", type=Path, metavar="OUT.html", help="write a self-contained HTML replay instead of serving")
+    p.add_argument("--screenshot", type=Path, metavar="OUT.png", help="with --html: a headless-Chromium PNG of it")
+    p.add_argument("--fps", type=float, default=10.0, help="replay frames per second (default 10)")
+    p.add_argument("--trail", type=int, default=30, help="trail length in steps (default 30; 0: none)")
+    p.add_argument("--max-steps", type=int, default=None, help="record at most this many steps")
+    p.add_argument("--density", nargs="+", type=Path, metavar="PROBE.arrow",
+                   help="error-density replay over these grid-probe datasets (one per pinned agent)")
+    return p
+
+
+def _check_outputs(args) -> None:
+    for flag, path, suffix in (("--record", args.record, ".viser"), ("--html", args.html, ".html"),
+                               ("--screenshot", args.screenshot, ".png")):
+        if path is None:
+            continue
+        if path.suffix.lower() != suffix:
+            raise ViewError(f"{flag} {path}: the file name must end in {suffix}")
+        if path.parent != Path("") and not path.parent.exists():
+            raise ViewError(f"{flag} {path}: folder {path.parent} does not exist")
+    if args.screenshot is not None and args.html is None:
+        raise ViewError("--screenshot photographs the --html file: give --html too")
+    if args.fps <= 0:
+        raise ViewError(f"--fps must be positive, got {args.fps}")
+
+
+def _shoot(args) -> None:
+    if args.screenshot is not None:
+        from icwm_mj.viz.screenshot import screenshot
+
+        try:
+            print(f"png      {screenshot(args.html.resolve().as_uri(), args.screenshot)}")
+        except RuntimeError as exc:
+            raise ViewError(f"--screenshot: {exc}") from exc
+
+
+def _serve(server, what: str) -> int:
+    from icwm_mj.viz.replay import wait_forever
+
+    print(f"tools.view: serving {what} at {server.url}  (Ctrl-C stops)", flush=True)
+    code = wait_forever(server.close)
+    print("tools.view: stopped", flush=True)
+    return code
+
+
+def run(args) -> int:
+    _check_outputs(args)
+    headless = args.record is not None or args.html is not None
+    if args.density:
+        from icwm_mj.viz.density import DensityServer, build_maps, load_density_inputs, record_density
+
+        if args.path is not None:
+            raise ViewError("--density takes probe datasets, not a PATH")
+        layout, probes, models = load_density_inputs(args.density, args.model)
+        maps = build_maps(layout, probes, models)
+        if headless:
+            for kind, path in record_density(layout, probes, maps, viser_out=args.record, html_out=args.html).items():
+                print(f"{kind:8s} {path}")
+            _shoot(args)
+            return 0
+        return _serve(DensityServer(layout, probes, maps, host=args.host, port=args.port), "an error-density replay")
+    if args.path is None:
+        raise ViewError("give a PATH (layout .toml, MJCF .xml, dataset .arrow or .viser recording) or --density")
+    from icwm_mj.viz.replay import RecordingServer, ReplayServer, attach_model, load_source, record_replay
+
+    source = load_source(args.path)
+    if len(args.model) > 1:
+        raise ViewError("one --model per replay (repeat --model only with --density)")
+    if args.model:
+        attach_model(source, args.model[0].rpartition("=")[2])
+    if source.kind == "recording":
+        if headless:
+            raise ViewError(f"{args.path} is already a recording")
+        return _serve(RecordingServer(args.path, host=args.host, port=args.port), str(args.path))
+    if not 0 <= args.episode < source.n_episodes:
+        raise ViewError(f"--episode {args.episode}: {args.path} has {source.n_episodes} episode(s)")
+    if headless:
+        out = record_replay(source, viser_out=args.record, html_out=args.html, episode=args.episode, fps=args.fps,
+                            trail=args.trail, max_steps=args.max_steps)
+        for kind, path in out.items():
+            print(f"{kind:8s} {path}")
+        _shoot(args)
+        return 0
+    server = ReplayServer(source, host=args.host, port=args.port, fps=args.fps, trail=args.trail)
+    if args.episode:
+        server.episode.value = args.episode
+    return _serve(server, str(args.path))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return run(args)
+    except ViewError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
