@@ -1,0 +1,157 @@
+"""``python -m experiments.run``: the whole ICWM pipeline for one env as a resumable sweep.
+
+expert -> σ-mixture datasets and the three evaluation sets -> ground truth -> PC and PCMCI+ masks
+-> the six world models x K seeds (one K-member ensemble per cell) -> evaluation (with the
+persistence and linear baselines of the same cell) -> ``results.parquet`` / ``results.csv`` ->
+figures -> ``report.md``, all in ``OUT/ENV/PROFILE/``. The grid is data:
+``experiments/profiles/ENV.toml`` (presets ``smoke``, ``paper``, ``paper-high``).
+
+Cells are content-addressed folders under ``OUT/cells/`` shared by every env and preset, so a new
+model reuses the datasets and masks, and re-running the same command resumes a killed sweep.
+
+    python -m experiments.run --env give_way --profile smoke            # minutes
+    python -m experiments.run --env give_way --profile paper --dry-run  # plan + time estimate
+    python -m experiments.run --env navigation --profile paper --agents 2 --obs full --workers 2
+    python -m experiments.run --env two_door --profile paper --executor ray --address HOST:6379 --out /shared/runs
+    python -m experiments.run --env give_way --profile paper --analysis all   # + experiments.analyses
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m experiments.run", description=__doc__.splitlines()[0])
+    ap.add_argument("--env", required=True, choices=("navigation", "give_way", "two_door"))
+    ap.add_argument("--profile", default="smoke", help="preset in experiments/profiles/ENV.toml (smoke|paper|paper-high)")
+    ap.add_argument("--profile-file", default=None, help="another profile TOML instead of experiments/profiles/ENV.toml")
+    ap.add_argument("--agents", type=int, nargs="+", default=None, help="restrict agent counts (navigation: 2 3 4)")
+    ap.add_argument("--obs", nargs="+", default=None, help="restrict observation modes")
+    ap.add_argument("--executor", default="local", choices=("local", "ray", "serial"))
+    ap.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
+    ap.add_argument("--out", default="runs", help="cell store and outputs (storage every worker sees)")
+    ap.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
+    ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def _runs_log(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _append(path: Path, rec: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        fh.write(json.dumps(rec) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def invocations(log: list[dict], store, plan) -> list[dict]:
+    """One record per invocation: wall seconds; a start without an end was killed, and its wall
+    time runs to the last cell it finished."""
+    starts = {r["id"]: r for r in log if r["event"] == "start" and not r.get("dry_run")}
+    ends = {r["id"]: r for r in log if r["event"] == "end"}
+    finished = []
+    for c in plan.cells:
+        p = store.path(c) / "done.json"
+        if p.exists():
+            finished.append(p.stat().st_mtime)
+    out = []
+    order = sorted(starts.values(), key=lambda r: r["time"])
+    for i, s in enumerate(order):
+        if s["id"] in ends:
+            out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False})
+        else:
+            nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
+            last = max([t for t in finished if s["time"] <= t < nxt], default=s["time"])
+            out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": True})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates, run_plan
+    from icwm_mj.sweep.results import build_rows, write_results
+
+    overrides = {}
+    if args.agents:
+        overrides["agents"] = args.agents
+    if args.obs:
+        overrides["obs"] = args.obs
+    profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
+    root = Path(args.out).resolve()
+    out_dir = root / args.env / args.profile
+    store = CellStore(root)
+    t_plan = time.time()
+    plan = build_plan(profile)
+    rates = measured_rates([root])
+    text, info = describe(plan, store, rates, args.workers)
+    command = "python -m experiments.run " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    print(f"[run] {args.env}/{args.profile}: {len(plan.cells)} cells ({plan.counts()}), planned in "
+          f"{time.time() - t_plan:.1f} s; store {root / 'cells'}")
+    print(text)
+    if args.dry_run:
+        return 0
+    log_path = out_dir / "runs.jsonl"
+    run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
+    _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,
+                       "executor": args.executor, "workers": args.workers})
+    summary = run_plan(plan, root, executor=args.executor, workers=args.workers, address=args.address,
+                       progress=not args.no_progress, rates=rates)
+    print(f"[run] {summary.text()}")
+    rows = build_rows(plan, store)
+    ctx = None
+    if args.analysis:
+        from icwm_mj.sweep.context import SweepContext
+
+        from experiments.analyses import ANALYSES
+
+        ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
+        names = list(ANALYSES) if args.analysis == "all" else [args.analysis]
+        for name in names:
+            if name not in ANALYSES:
+                raise SystemExit(f"--analysis: unknown analysis {name!r} (known: {sorted(ANALYSES)})")
+            t0 = time.time()
+            print(f"[run] analysis {name} ...")
+            try:
+                ANALYSES[name](ctx)
+                print(f"[run] analysis {name}: {time.time() - t0:.0f} s")
+            except Exception as err:  # noqa: BLE001 - one failing analysis does not lose the others
+                import traceback
+
+                traceback.print_exc()
+                ctx.add_report_section(f"Analysis {name}: FAILED", f"`{type(err).__name__}: {err}`")
+        rows += ctx.rows
+    pq_path, csv_path = write_results(rows, out_dir)
+    from icwm_mj.viz.sweep import all_figures
+
+    figures = all_figures(pq_path, out_dir / "figures")
+    _append(log_path, {"event": "end", "id": run_id, "time": time.time(), "ran": len(summary.ran),
+                       "failed": len(summary.failed), "skipped": len(summary.skipped)})
+    from icwm_mj.sweep.report import write_report
+
+    report = write_report(out_dir / "report.md", plan=plan, store=store, results_path=pq_path, figures=figures,
+                          runs=invocations(_runs_log(log_path), store, plan), command=command,
+                          extra_sections=ctx.report_sections if ctx else ())
+    print(f"[run] results: {pq_path} ({len(rows)} rows), {csv_path}")
+    print(f"[run] report: {report}")
+    return 1 if summary.failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,221 @@
+"""From a :class:`SweepProfile` to the list of cells of one env's sweep, and their time estimates.
+
+For every (agents, obs): the ground-truth graph and the three evaluation sets; for every sample
+regime, replicate and σ: the training dataset, its persistence/linear baselines, one discovery
+cell per algorithm, and for every model kind trained at that σ one K-member ensemble and its
+evaluation. FOCUS and BC-WM (``sigma0_models``) train at σ = 0 only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from icwm_mj.sweep.cells import Cell, CellStore
+from icwm_mj.sweep.profile import SweepProfile
+from icwm_mj.sweep.stages import EVAL_SETS, STAGE_ORDER
+
+EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
+MASKED_BINARY = ("focus", "bcwm")
+
+
+@dataclass
+class Plan:
+    """The cells of a sweep in dependency order (inputs before the cells that use them)."""
+
+    profile: SweepProfile
+    cells: list[Cell] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self._by_key: dict[str, Cell] = {c.key: c for c in self.cells}
+
+    def add(self, cell: Cell) -> str:
+        if cell.key not in self._by_key:
+            self.cells.append(cell)
+            self._by_key[cell.key] = cell
+        return cell.key
+
+    def __getitem__(self, key: str) -> Cell:
+        return self._by_key[key]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._by_key
+
+    def select(self, stage: str | None = None, **tags: Any) -> list[Cell]:
+        """Cells of ``stage`` whose tags match every ``tags`` item (e.g. ``obs="full", sigma=0.5``)."""
+        return [c for c in self.cells if (stage is None or c.stage == stage)
+                and all(c.tags.get(k) == v for k, v in tags.items())]
+
+    def counts(self) -> dict[str, int]:
+        c = Counter(cell.stage for cell in self.cells)
+        return {s: c[s] for s in STAGE_ORDER if c[s]}
+
+
+def _expert_id(env: str, agents: int, obs: str, cache: dict) -> str:
+    key = (env, agents, obs)
+    if key not in cache:
+        from icwm_mj.experts import load_expert
+
+        cache[key] = load_expert(env, n_agents=agents, obs=obs).id
+    return cache[key]
+
+
+def _spec_dict(**kw: Any) -> dict[str, Any]:
+    from icwm_mj.collect import CollectSpec
+
+    return dataclasses.asdict(CollectSpec(**kw))
+
+
+def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
+    kinds = list(profile.models) if sigma in profile.sigmas else []
+    if sigma == 0.0:
+        kinds += [k for k in profile.sigma0_models if k not in kinds]
+    return kinds
+
+
+def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
+    """All cells of ``profile``'s sweep (``experts`` caches expert ids by (env, agents, obs))."""
+    from icwm_mj.collect import PROFILES
+    from icwm_mj.models import ModelConfig, TrainConfig
+
+    p = profile
+    env = p.env
+    plan = Plan(p)
+    experts = {} if experts is None else experts
+    sigmas = sorted(set(p.sigmas) | ({0.0} if p.sigma0_models else set()))
+    for agents in p.agents:
+        for obs in p.obs:
+            base = {"env": env, "obs": obs, "agents": agents}
+            expert = _expert_id(env, agents, obs, experts)
+            truth = plan.add(Cell("truth", {"env": env, "obs": obs, "n_agents": agents, "n_worlds": p.truth_worlds,
+                                            "n_states": p.truth_states, "seed": p.seed,
+                                            "_units": p.truth_states},
+                                  label=f"truth {env}/{obs}/n{agents}", tags=dict(base)))
+            evals = {}
+            for kind in p.eval_sets:
+                spec = _spec_dict(env=env, kind=kind, obs=obs, n_agents=agents, sigma=EVAL_SIGMA[kind],
+                                  episodes=p.eval_episodes, max_steps=p.eval_max_steps or None, seed=p.seed,
+                                  batch=min(p.eval_batch, p.eval_episodes))
+                units = p.eval_episodes * (p.eval_max_steps or 500)
+                evals[kind] = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": units},
+                                            label=f"eval {kind} {env}/{obs}/n{agents}",
+                                            tags={**base, "kind": kind, "sigma": EVAL_SIGMA[kind]}))
+            for regime in p.regimes:
+                n = regime.transitions or PROFILES[regime.collect_profile].train_transitions(env, agents, obs)
+                for rep in range(p.replicates):
+                    for sigma in sigmas:
+                        tags = {**base, "regime": regime.name, "replicate": rep, "sigma": sigma,
+                                "transitions": n}
+                        spec = _spec_dict(env=env, kind="train", obs=obs, n_agents=agents, sigma=sigma,
+                                          transitions=n, seed=p.seed + rep, batch=p.batch)
+                        data = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": n},
+                                             label=f"data {env}/{obs}/n{agents}/{regime.name}/r{rep}/σ={sigma}",
+                                             tags={**tags, "kind": "train"}))
+                        plan.add(Cell("baseline", {"version": 1, "_units": n}, {"train": data, **evals},
+                                      label=f"baselines {env}/{obs}/{regime.name}/r{rep}/σ={sigma}", tags=tags))
+                        masks = {}
+                        n_disc = min(n, p.discovery_max_transitions) if p.discovery_max_transitions else n
+                        for alg in p.algorithms:
+                            masks[alg] = plan.add(Cell(
+                                "discovery", {"algorithm": alg, "settings": dict(p.discovery),
+                                              "max_transitions": p.discovery_max_transitions, "_units": n_disc},
+                                {"data": data, "truth": truth},
+                                label=f"{alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
+                                tags={**tags, "algorithm": alg}))
+                        for kind in model_kinds_at(p, sigma):
+                            mcfg = {"n_agents": agents, **p.model_config, **p.model_config_by_model.get(kind, {})}
+                            epochs = p.epochs_by_model.get(kind, p.epochs)
+                            tcfg = dataclasses.asdict(TrainConfig(
+                                epochs=epochs, lr=p.lr, batch_size=p.batch_size, patience=p.patience or None,
+                                seed=p.seed, ensemble_size=p.seeds, n_threads=1, device="cpu", progress=False))
+                            inputs = {"train": data}
+                            mask_kind = None
+                            if kind != "awm":
+                                inputs["mask"] = masks[p.model_mask]
+                                mask_kind = "binary" if kind in MASKED_BINARY else "soft"
+                            mtags = {**tags, "model": kind, "mask": p.model_mask if mask_kind else "none"}
+                            cfg = {"kind": kind, "model_config": dataclasses.asdict(ModelConfig(**mcfg)),
+                                   "train_config": tcfg, "mask_kind": mask_kind, "val_fraction": p.val_fraction,
+                                   "_units": n * epochs * p.seeds}
+                            model = plan.add(Cell("model", cfg, inputs,
+                                                  label=f"{kind} x{p.seeds} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
+                                                  tags=mtags))
+                            plan.add(Cell("evaluate", {"version": 1, "_units": len(evals)}, {"model": model, **evals},
+                                          label=f"eval {kind} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
+                                          tags=mtags))
+    return plan
+
+
+# ---------------------------------------------------------------------- cost estimates
+DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2-core machine, niced)
+    "dataset": 4e-4, "truth": 2e-3, "discovery": 2e-4, "baseline": 3e-6, "evaluate": 1.0,
+    "model": {"awm": 1.2e-6, "focus": 1.2e-6, "bcwm": 1.2e-6, "icwm": 1.3e-6, "ricwm": 4e-6, "cvae": 1.6e-6},
+}
+
+
+def rate_key(cell: Cell) -> str:
+    if cell.stage == "model":
+        return f"model:{cell.config['kind']}"
+    if cell.stage == "discovery":
+        return f"discovery:{cell.config['algorithm']}:{cell.tags.get('env')}"
+    if cell.stage == "dataset":
+        return f"dataset:{cell.tags.get('env')}:{cell.tags.get('kind')}"
+    return cell.stage
+
+
+def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
+    """Seconds per unit by :func:`rate_key`, from every ``done.json`` under ``roots``."""
+    sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
+    for root in roots:
+        for done in Path(root).glob("cells/*/*/done.json"):
+            try:
+                rec = json.loads(done.read_text())
+                cfg = json.loads((done.parent / "config.json").read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            units = cfg["config"].get("_units")
+            if not units:
+                continue
+            cell = Cell(cfg["stage"], cfg["config"], cfg["inputs"], tags=cfg.get("tags", {}))
+            s = sums[rate_key(cell)]
+            s[0] += float(rec.get("seconds", 0.0))
+            s[1] += float(units)
+    return {k: v[0] / v[1] for k, v in sums.items() if v[1] > 0}
+
+
+def estimate(cell: Cell, rates: dict[str, float]) -> float:
+    units = float(cell.config.get("_units") or 1)
+    k = rate_key(cell)
+    if k in rates:
+        return rates[k] * units
+    base = DEFAULT_RATES[cell.stage]
+    if isinstance(base, dict):
+        base = base.get(cell.config["kind"], 2e-6)
+    return base * units
+
+
+def describe(plan: Plan, store: CellStore, rates: dict[str, float], workers: int) -> tuple[str, dict]:
+    """The dry-run text: per stage total / done / failed / pending cells and the estimated seconds left."""
+    rows, left_total = [], 0.0
+    info: dict[str, Any] = {"stages": {}}
+    for stage in STAGE_ORDER:
+        cells = [c for c in plan.cells if c.stage == stage]
+        if not cells:
+            continue
+        st = Counter(store.status(c) for c in cells)
+        left = sum(estimate(c, rates) for c in cells if st and store.status(c) != "done")
+        left_total += left
+        measured = any(rate_key(c) in rates for c in cells)
+        rows.append(f"  {stage:10s} {len(cells):5d} cells  done {st['done']:5d}  failed {st['failed']:4d}  "
+                    f"pending {st['pending']:5d}  est. left {left / 60:8.1f} core-min"
+                    f" ({'measured' if measured else 'default'} rate)")
+        info["stages"][stage] = {"cells": len(cells), **st, "core_seconds_left": left}
+    wall = left_total / max(1, workers)
+    info.update(core_seconds_left=left_total, wall_seconds_left=wall, workers=workers)
+    text = "\n".join(rows + [f"  total: {left_total / 60:.1f} core-minutes left; ~{wall / 60:.1f} min wall "
+                             f"with {workers} worker(s) (perfect packing; the critical path may be longer)"])
+    return text, info

@@ -1,0 +1,216 @@
+"""The experiment grid as data: one TOML file per env (``experiments/profiles/ENV.toml``).
+
+A profile file holds the paper's grid at its top level and named presets under ``[profiles.NAME]``
+(``smoke``, ``paper``, ``paper-high``) whose keys override the top-level ones (tables merge key by
+key). :func:`load_profile` resolves one preset into a frozen :class:`SweepProfile`; a user edits
+the file, not the code. Every field is documented on :class:`SweepProfile`; unknown keys are an
+error that names them.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+PROFILE_DIR = Path(__file__).resolve().parents[2] / "experiments" / "profiles"
+MODEL_KINDS = ("awm", "focus", "bcwm", "icwm", "ricwm", "cvae")
+ALGORITHMS = ("pcmciplus", "pc")
+
+
+class ProfileError(ValueError):
+    """A profile file or preset that cannot be used; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Regime:
+    """A sample regime: ``transitions`` per training dataset, or the paper's cardinality table of
+    ``icwm_mj.collect.PROFILES[collect_profile]`` when ``transitions`` is 0."""
+
+    name: str
+    transitions: int = 0
+    collect_profile: str = "paper"
+
+
+@dataclass(frozen=True)
+class SweepProfile:
+    """One resolved preset of an env's grid.
+
+    Attributes:
+        env: env name.
+        name: preset name (``smoke``, ``paper``, ``paper-high``, ...).
+        sigmas: training interventional strengths of the σ sweep.
+        obs: observation modes.
+        agents: agent counts (navigation 2/3/4; others their one count).
+        regimes: sample regimes (``normal``/``high``), each a :class:`Regime`.
+        models: world-model kinds trained on every σ of the sweep.
+        sigma0_models: kinds trained at σ = 0 only (FOCUS and BC-WM in the paper).
+        seeds: ensemble members K per (dataset, model, mask) cell; member k has seed ``seed + k``.
+        seed: base seed of datasets, ground truth and models.
+        replicates: independent training datasets per (obs, agents, regime, σ) (different
+            collection seeds); > 1 gives the within-σ-cell variation the C5 test needs.
+        batch: worlds stepped together when collecting training data.
+        eval_episodes: episodes of each of the three evaluation sets.
+        eval_max_steps: cut evaluation episodes at this many steps (0: the env's limit).
+        eval_batch: worlds stepped together when collecting evaluation sets.
+        truth_states, truth_worlds: ground-truth graph: sampled states, worlds stepped together.
+        algorithms: discovery algorithms run on every training dataset (Fig. 3A has both).
+        model_mask: the algorithm whose soft mask the masked models receive (paper: PCMCI+).
+        discovery: settings passed to the discovery stage (None keys: the env's defaults).
+        discovery_max_transitions: discovery runs on the first episodes holding at most this many
+            transitions of the dataset (0: all of it).
+        epochs, lr, batch_size, patience, val_fraction: training settings (TrainConfig);
+            ``epochs_by_model`` overrides epochs per kind (paper: C-VAE 100).
+        model_config: extra ModelConfig fields for every kind; ``model_config_by_model`` per kind.
+        eval_sets: evaluation sets scored (subset of biased_optimal, random, adversarial).
+    """
+
+    env: str
+    name: str
+    sigmas: tuple[float, ...]
+    obs: tuple[str, ...]
+    agents: tuple[int, ...]
+    regimes: tuple[Regime, ...]
+    models: tuple[str, ...] = ("awm", "icwm", "ricwm", "cvae")
+    sigma0_models: tuple[str, ...] = ("focus", "bcwm")
+    seeds: int = 5
+    seed: int = 0
+    replicates: int = 1
+    batch: int = 64
+    eval_episodes: int = 50
+    eval_max_steps: int = 0
+    eval_batch: int = 50
+    truth_states: int = 1024
+    truth_worlds: int = 256
+    algorithms: tuple[str, ...] = ALGORITHMS
+    model_mask: str = "pcmciplus"
+    discovery: dict[str, Any] = field(default_factory=dict)
+    discovery_max_transitions: int = 0
+    epochs: int = 50
+    epochs_by_model: dict[str, int] = field(default_factory=lambda: {"cvae": 100})
+    lr: float = 1e-3
+    batch_size: int = 256
+    patience: int = 0
+    val_fraction: float = 0.2
+    model_config: dict[str, Any] = field(default_factory=dict)
+    model_config_by_model: dict[str, dict[str, Any]] = field(default_factory=dict)
+    eval_sets: tuple[str, ...] = ("adversarial", "biased_optimal", "random")
+
+    def __post_init__(self) -> None:
+        from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
+
+        if self.env not in ENVS:
+            raise ProfileError(f"env: unknown env {self.env!r} (known: {sorted(ENVS)})")
+        bad = [o for o in self.obs if o not in ENVS[self.env].obs_modes]
+        if bad or not self.obs:
+            raise ProfileError(f"obs: {bad or 'empty'}; env {self.env!r} supports {ENVS[self.env].obs_modes}")
+        bad = [a for a in self.agents if a not in AGENT_COUNTS[self.env]]
+        if bad or not self.agents:
+            raise ProfileError(f"agents: {bad or 'empty'}; env {self.env!r} supports {AGENT_COUNTS[self.env]}")
+        if not self.sigmas or any(not 0 <= s <= 1 for s in self.sigmas):
+            raise ProfileError(f"sigmas: need values in [0, 1], got {self.sigmas}")
+        for name in ("models", "sigma0_models"):
+            bad = [m for m in getattr(self, name) if m not in MODEL_KINDS]
+            if bad:
+                raise ProfileError(f"{name}: unknown model kinds {bad} (known: {MODEL_KINDS})")
+        bad = [a for a in self.algorithms if a not in ALGORITHMS]
+        if bad or not self.algorithms:
+            raise ProfileError(f"algorithms: {bad or 'empty'} (known: {ALGORITHMS})")
+        if self.model_mask not in self.algorithms:
+            raise ProfileError(f"model_mask: {self.model_mask!r} is not among algorithms {self.algorithms}")
+        for name in ("seeds", "replicates", "batch", "eval_episodes", "eval_batch", "truth_worlds",
+                     "truth_states", "epochs", "batch_size"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ProfileError(f"{name}: must be a positive integer, got {getattr(self, name)!r}")
+        if not self.regimes:
+            raise ProfileError("regimes: at least one sample regime is needed")
+        bad = [e for e in self.eval_sets if e not in ("adversarial", "biased_optimal", "random")]
+        if bad:
+            raise ProfileError(f"eval_sets: unknown sets {bad}")
+        if not 0 < self.val_fraction < 1:
+            raise ProfileError(f"val_fraction: must lie in (0, 1), got {self.val_fraction}")
+
+    def regime(self, name: str) -> Regime:
+        for r in self.regimes:
+            if r.name == name:
+                return r
+        raise KeyError(f"regime {name!r} not in profile {self.name!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "regimes":
+                v = [{"name": r.name, "transitions": r.transitions, "collect_profile": r.collect_profile} for r in v]
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[f.name] = v
+        return out
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def profile_path(env: str) -> Path:
+    return PROFILE_DIR / f"{env}.toml"
+
+
+def available_presets(path: str | Path) -> list[str]:
+    return sorted(tomllib.loads(Path(path).read_text()).get("profiles", {}))
+
+
+def load_profile(env: str, preset: str = "paper", *, path: str | Path | None = None,
+                 overrides: dict[str, Any] | None = None) -> SweepProfile:
+    """Resolve preset ``preset`` of ``env``'s profile file (default ``experiments/profiles/ENV.toml``).
+
+    ``overrides`` (e.g. from the CLI: ``{"agents": [2], "obs": ["full"]}``) apply last.
+    """
+    path = Path(path) if path is not None else profile_path(env)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise ProfileError(f"profile file: {path} does not exist") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ProfileError(f"profile file: {path} is not valid TOML: {err}") from err
+    presets = raw.pop("profiles", {})
+    if preset not in presets:
+        raise ProfileError(f"profile: preset {preset!r} not in {path} (has {sorted(presets)})")
+    data = _merge(raw, presets[preset])
+    data = _merge(data, overrides or {})
+    file_env = data.pop("env", env)
+    if file_env != env:
+        raise ProfileError(f"env: {path} is for env {file_env!r}, not {env!r}")
+    regimes_raw = data.pop("regimes", None)
+    use = data.pop("use_regimes", None)
+    if not isinstance(regimes_raw, dict) or not regimes_raw:
+        raise ProfileError(f"regimes: {path} needs a [regimes.NAME] table per sample regime")
+    names = list(use) if use is not None else list(regimes_raw)
+    unknown = [n for n in names if n not in regimes_raw]
+    if unknown:
+        raise ProfileError(f"use_regimes: {unknown} not among [regimes] {sorted(regimes_raw)}")
+    regimes = []
+    for n in names:
+        r = regimes_raw[n]
+        extra = set(r) - {"transitions", "collect_profile"}
+        if extra:
+            raise ProfileError(f"regimes.{n}: unknown keys {sorted(extra)}")
+        regimes.append(Regime(n, int(r.get("transitions", 0)), str(r.get("collect_profile", "paper"))))
+    known = {f.name for f in fields(SweepProfile)} - {"env", "name", "regimes"}
+    extra = set(data) - known
+    if extra:
+        raise ProfileError(f"{path} [{preset}]: unknown keys {sorted(extra)} (known: {sorted(known)})")
+    for k in ("sigmas", "obs", "agents", "models", "sigma0_models", "algorithms", "eval_sets"):
+        if k in data:
+            data[k] = tuple(data[k])
+    if "sigmas" in data:
+        data["sigmas"] = tuple(float(s) for s in data["sigmas"])
+    return SweepProfile(env=env, name=preset, regimes=tuple(regimes), **data)

@@ -1,0 +1,226 @@
+"""The stage functions a cell runs: ``STAGES[stage](cell, folder, inputs) -> outputs``.
+
+Each reads its inputs from the folders of its input cells (``inputs[role]``), writes its artifacts
+into ``folder`` atomically, and returns a small JSON-able outputs dict that lands in ``done.json``.
+
+=============  =====================================  ==========================================
+stage          inputs                                  artifacts
+=============  =====================================  ==========================================
+``dataset``    —                                       ``data.arrow`` + ``data.json`` (collect)
+``truth``      —                                       ``truth.json`` (ground-truth graph)
+``discovery``  ``data``, ``truth``                     ``mask.npz``, ``scores.json``
+``model``      ``train``, ``mask`` (masked kinds)      ``model/`` checkpoint (K-member ensemble)
+``baseline``   ``train``, one per evaluation set       ``rows.json`` (persistence, linear)
+``evaluate``   ``model``, one per evaluation set       ``rows.json`` (one row per member x set)
+=============  =====================================  ==========================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icwm_mj.io import atomic_write_bytes, atomic_write_text
+from icwm_mj.sweep.cells import Cell
+
+EVAL_SETS = ("adversarial", "biased_optimal", "random")
+
+
+# ---------------------------------------------------------------------- loading helpers
+def load_cell_dataset(folder: Path):
+    from icwm_mj.collect import load_dataset
+
+    return load_dataset(Path(folder) / "data.arrow")
+
+
+def load_cell_truth(folder: Path):
+    from icwm_mj.envs.ground_truth import CausalGraph
+
+    return CausalGraph.load(Path(folder) / "truth.json")
+
+
+def truth_adjacency(truth) -> np.ndarray:
+    """The graph models are scored against: ``typical`` where the ground truth has it, else ``adjacency``."""
+    typical = getattr(truth, "typical", None)
+    return np.asarray(typical if typical is not None else truth.adjacency, dtype=bool)
+
+
+def load_cell_mask(folder: Path):
+    """The :class:`icwm_mj.discovery.LaggedMask` stored by a discovery cell."""
+    from icwm_mj.discovery import LaggedMask
+
+    z = np.load(Path(folder) / "mask.npz", allow_pickle=False)
+    meta = json.loads(str(z["meta"]))
+    return LaggedMask(inputs=tuple(meta["inputs"]), outputs=tuple(meta["outputs"]), p_values=z["p_values"],
+                      soft=z["soft"], binary=z["binary"], alpha=meta["alpha"], kappa=meta["kappa"],
+                      eps=meta["eps"], lag=meta["lag"])
+
+
+def load_cell_model(folder: Path, device: str = "cpu"):
+    from icwm_mj.models import load_model
+
+    return load_model(Path(folder) / "model", device=device)
+
+
+def split_train_val(tr, val_fraction: float):
+    """Last ``val_fraction`` of the episodes (at least one) as validation, the rest for training."""
+    ids = np.unique(tr.episode_ids)
+    n_val = max(1, int(round(val_fraction * len(ids)))) if len(ids) > 1 else 0
+    if n_val == 0:                         # one long episode: split its rows in time instead
+        cut = int((1 - val_fraction) * tr.n)
+        return tr.subset(np.arange(cut)), tr.subset(np.arange(cut, tr.n))
+    cut = ids[len(ids) - n_val]
+    return tr.subset(np.nonzero(tr.episode_ids < cut)[0]), tr.subset(np.nonzero(tr.episode_ids >= cut)[0])
+
+
+# ---------------------------------------------------------------------- stages
+def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    from icwm_mj.collect import CollectSpec, collect_to
+    from icwm_mj.experts import load_expert
+
+    c = cell.config
+    spec = CollectSpec(**c["spec"])
+    expert = load_expert(spec.env, n_agents=spec.n_agents, obs=spec.obs)
+    if expert.id != c["expert_id"]:
+        raise RuntimeError(f"expert: planned with {c['expert_id']!r}, loaded {expert.id!r}; re-plan the sweep")
+    ds = collect_to(folder / "data.arrow", spec, expert, progress=False)
+    return {"transitions": int(ds.n_transitions), "episodes": int(ds.n_episodes),
+            "sha256": ds.manifest.get("sha256") or ds.manifest.get("data_sha256")}
+
+
+def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    from icwm_mj.envs.ground_truth import ground_truth_graph
+
+    c = cell.config
+    g = ground_truth_graph(c["env"], obs=c["obs"], n_agents=c["n_agents"], n_states=c["n_states"],
+                           n_worlds=c["n_worlds"], seed=c["seed"])
+    g.save(folder / "truth.json")
+    adj = truth_adjacency(g)
+    return {"edges": int(adj.sum()), "n_samples": int(g.n_samples)}
+
+
+def discovery_settings(env: str, overrides: dict[str, Any]):
+    """The env's :class:`icwm_mj.envs.settings.DiscoverySettings` with the profile's overrides."""
+    from icwm_mj.envs.settings import settings_for
+
+    base = settings_for(env).discovery
+    over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in (overrides or {}).items()}
+    return dataclasses.replace(base, **over)
+
+
+def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    c = cell.config
+    ds = load_cell_dataset(inputs["data"])
+    if c.get("max_transitions"):
+        import dataclasses as dc
+        lengths = np.asarray(ds.lengths)
+        n_ep = max(1, int(np.searchsorted(np.cumsum(lengths), c["max_transitions"], side="right")))
+        if n_ep < ds.n_episodes:
+            off = ds.offsets[: n_ep + 1]
+            r = int(off[-1])
+            ds = dc.replace(ds, states=ds.states[:r], obs=ds.obs[:r], actions=ds.actions[:r], rewards=ds.rewards[:r],
+                            terminated=ds.terminated[:r], truncated=ds.truncated[:r], random=ds.random[:r],
+                            offsets=off)
+    truth = load_cell_truth(inputs["truth"])
+    from icwm_mj.discovery.study import discover_dataset, graph_scores
+
+    settings = discovery_settings(ds.manifest["env"], c.get("settings") or {})
+    disc = discover_dataset(ds, algorithm=c["algorithm"], settings=settings)
+    mask = disc.mask
+    scores = graph_scores(disc, truth)
+    seconds = disc.seconds
+    scores = {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in scores.items()}
+    meta = {"inputs": list(mask.inputs), "outputs": list(mask.outputs), "alpha": mask.alpha, "kappa": mask.kappa,
+            "eps": mask.eps, "lag": mask.lag}
+    import io
+    buf = io.BytesIO()
+    np.savez(buf, p_values=np.asarray(mask.p_values), soft=np.asarray(mask.soft), binary=np.asarray(mask.binary),
+             meta=np.asarray(json.dumps(meta)))
+    atomic_write_bytes(folder / "mask.npz", buf.getvalue())
+    atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
+    return {"discovery_seconds": seconds, "settings": dataclasses.asdict(settings), "edges": int(np.asarray(mask.binary).sum()),
+            "graph_error": scores.get("normalized_spectral")}
+
+
+def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    import torch
+
+    from icwm_mj.models import ModelConfig, TrainConfig, make_model
+
+    torch.set_num_threads(1)
+    c = cell.config
+    tr = load_cell_dataset(inputs["train"]).transitions()
+    fit, val = split_train_val(tr, c["val_fraction"])
+    mask = None
+    if "mask" in inputs:
+        m = load_cell_mask(inputs["mask"])
+        names = tr.state_names + tr.action_names
+        if tuple(m.inputs) != tuple(names) or tuple(m.outputs) != tuple(tr.state_names):
+            raise RuntimeError("mask: variable names differ from the dataset's")
+        mask = np.asarray(m.binary, dtype=float) if c["mask_kind"] == "binary" else np.asarray(m.soft, dtype=float)
+    model = make_model(c["kind"], ModelConfig(**c["model_config"]), TrainConfig(**c["train_config"]))
+    model.fit(fit, val, mask=mask)
+    model.save(folder / "model")
+    rec = model.record
+    return {"epochs_run": rec.epochs_run, "train_seconds": rec.seconds, "best_epoch": list(rec.best_epoch),
+            "n_train": int(fit.n), "n_val": int(val.n)}
+
+
+def _error_row(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
+    from icwm_mj.evaluation.metrics import mse, target_variance
+
+    m, v = mse(pred, target), target_variance(target)
+    return {"mse": m, "target_var": v, "delta_variance": m / v if v > 0 else float("nan")}
+
+
+def stage_evaluate(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(1)
+    model = load_cell_model(inputs["model"])
+    seed0 = model.train_config.seed
+    rows = []
+    for name in EVAL_SETS:
+        if name not in inputs:
+            continue
+        test = load_cell_dataset(inputs[name]).transitions()
+        members = model.predict_members(test.states, test.actions, model.history_for(test))
+        for k in range(members.shape[0]):
+            rows.append({"eval_set": name, "member": k, "seed": seed0 + k, "n": int(test.n),
+                         **_error_row(members[k], test.next_states)})
+        rows.append({"eval_set": name, "member": -1, "seed": -1, "n": int(test.n),
+                     **_error_row(members.mean(axis=0), test.next_states)})
+    atomic_write_text(folder / "rows.json", json.dumps(rows, indent=1))
+    return {"rows": len(rows)}
+
+
+def stage_baseline(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    tr = load_cell_dataset(inputs["train"]).transitions()
+    from icwm_mj.evaluation.baselines import Ridge, persistence
+
+    ridge = Ridge().fit(tr)
+    rows = []
+    for name in EVAL_SETS:
+        if name not in inputs:
+            continue
+        test = load_cell_dataset(inputs[name]).transitions()
+        for bname, pred in (("persistence", persistence(test.states)), ("linear", ridge.predict_dataset(test))):
+            rows.append({"eval_set": name, "baseline": bname, "n": int(test.n), **_error_row(pred, test.next_states)})
+    atomic_write_text(folder / "rows.json", json.dumps(rows, indent=1))
+    return {"rows": len(rows), "linear": "icwm_mj.evaluation.baselines.Ridge"}
+
+
+STAGES = {"dataset": stage_dataset, "truth": stage_truth, "discovery": stage_discovery, "model": stage_model,
+          "baseline": stage_baseline, "evaluate": stage_evaluate}
+STAGE_ORDER = ("dataset", "truth", "discovery", "baseline", "model", "evaluate")
+
+
+def train_config_dict(**kw: Any) -> dict[str, Any]:
+    from icwm_mj.models import TrainConfig
+
+    return dataclasses.asdict(TrainConfig(**kw))

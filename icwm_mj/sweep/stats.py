@@ -1,0 +1,78 @@
+"""The statistics the report uses to test the paper's claims (scipy.stats underneath).
+
+* :func:`stratified_spearman` — Spearman's ρ of x and y *within* groups (each group ranked on its
+  own), pooled as the n-weighted mean of the per-group ρ, with a permutation p-value that shuffles
+  y within each group (so the between-group differences the paper calls Simpson's paradox never
+  enter). This is the paper's "within-cell Spearman".
+* :func:`verdict` — agree / disagree / inconclusive from a sign expectation and a p-value.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class StratifiedSpearman:
+    """Pooled within-group Spearman: ``rho`` (n-weighted mean), two-sided permutation ``p``,
+    ``n`` points used, ``groups`` with ≥ 3 points and variation in both x and y, and per-group ρ."""
+
+    rho: float
+    p: float
+    n: int
+    groups: int
+    per_group: dict
+
+
+def _rho(x: np.ndarray, y: np.ndarray) -> float:
+    rx, ry = stats.rankdata(x), stats.rankdata(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = np.sqrt((rx ** 2).sum() * (ry ** 2).sum())
+    return float((rx * ry).sum() / den) if den > 0 else float("nan")
+
+
+def stratified_spearman(x: Sequence[float], y: Sequence[float], groups: Sequence, *, n_permutations: int = 2000,
+                        seed: int = 0) -> StratifiedSpearman:
+    """Within-group Spearman of ``x`` and ``y`` pooled over ``groups`` (see the module docstring)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    idx: dict = defaultdict(list)
+    for i in np.flatnonzero(ok):
+        idx[groups[i]].append(i)
+    blocks = {g: np.asarray(v) for g, v in idx.items()
+              if len(v) >= 3 and np.ptp(x[v]) > 0 and np.ptp(y[v]) > 0}
+    if not blocks:
+        return StratifiedSpearman(float("nan"), float("nan"), 0, 0, {})
+    per = {g: _rho(x[b], y[b]) for g, b in blocks.items()}
+    w = {g: len(b) for g, b in blocks.items()}
+    n = sum(w.values())
+
+    def pooled(yy: dict) -> float:
+        return sum(w[g] * _rho(x[b], yy[g]) for g, b in blocks.items()) / n
+
+    obs = sum(w[g] * per[g] for g in blocks) / n
+    rng = np.random.default_rng(seed)
+    ys = {g: y[b] for g, b in blocks.items()}
+    exceed = 0
+    for _ in range(n_permutations):
+        perm = {g: rng.permutation(v) for g, v in ys.items()}
+        exceed += abs(pooled(perm)) >= abs(obs) - 1e-12
+    return StratifiedSpearman(float(obs), (1 + exceed) / (1 + n_permutations), int(n), len(blocks),
+                              {str(g): float(r) for g, r in per.items()})
+
+
+def verdict(effect: float, p: float, expect_sign: int, alpha: float = 0.05) -> str:
+    """``agree`` if the effect has the expected sign and p < alpha, ``disagree`` if the opposite
+    sign is significant, else ``inconclusive`` (also when the test could not run)."""
+    if not np.isfinite(effect) or not np.isfinite(p):
+        return "inconclusive"
+    if p < alpha and np.sign(effect) == expect_sign:
+        return "agree"
+    if p < alpha and np.sign(effect) == -expect_sign:
+        return "disagree"
+    return "inconclusive"
