@@ -19,7 +19,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m experiments.demo
+	# the smoke profile of the main command on one env; prints where report.md is
+	$(PY) -m experiments.run --env give_way --profile smoke --out runs --workers 2
 
 test: $(STAMP)
 	$(PY) -m pytest -q
