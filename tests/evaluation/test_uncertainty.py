@@ -1,0 +1,39 @@
+"""Uncertainty pooling: widths, inflation vs σ, the sorted profile and the inflated share (C6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from icwm_mj.evaluation.metrics import MetricInputError
+from icwm_mj.evaluation.uncertainty import Fit, inflated_share, inflation_vs_sigma, most_inflated, sorted_profile, width_table
+
+DIMS = tuple(f"d{i}" for i in range(10))
+
+
+def _fit(model, sigma, factor):
+    wid = np.full(10, 0.05)
+    wood = wid.copy()
+    wood[:3] *= factor            # three of ten axes inflate
+    return Fit(model, sigma, "full", DIMS, wid, wood)
+
+
+def test_inflation_share_profile_and_trend():
+    fits = [_fit("icwm", s, f) for s, f in ((0.01, 3.0), (0.5, 2.0), (0.99, 1.0))] + [_fit("cvae", 0.5, 1.0)]
+    assert fits[0].share_inflated() == pytest.approx(0.3) and fits[2].share_inflated() == 0.0
+    assert [d for d, _ in most_inflated(fits[0], 3)] == ["d0", "d1", "d2"]
+    trend = [r for r in inflation_vs_sigma(fits) if r["model"] == "icwm"]
+    assert [r["sigma"] for r in trend] == [0.01, 0.5, 0.99]
+    assert [r["q75"] for r in trend] == pytest.approx([0.75 * 3.0 + 0.25, 0.75 * 2.0 + 0.25, 1.0])
+    prof = sorted_profile(fits)
+    med = prof["icwm"]["median"]
+    assert np.all(np.diff(med) <= 1e-12) and med[0] == pytest.approx(2.0) and med[-1] == pytest.approx(1.0)
+    share = {r["model"]: r["median_share"] for r in inflated_share(fits)}
+    assert share == {"cvae": 0.0, "icwm": pytest.approx(0.3)}
+    wt = {r["model"]: r for r in width_table(fits)}
+    assert wt["icwm"]["width_id"] == pytest.approx(0.05) and wt["icwm"]["width_ood"] > 0.05
+
+
+def test_fit_checks_shapes():
+    with pytest.raises(MetricInputError):
+        Fit("icwm", 0.5, "full", DIMS, np.ones(3), np.ones(3))
