@@ -150,12 +150,27 @@ def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
 def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
     """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
     AUROC and AP of ``discovery``'s view mask against ``truth``'s ``matrix`` (default
-    ``typical``) on the discovery view; plus ``true_edges`` and ``found_edges``."""
+    ``typical``) on the discovery view; plus ``true_edges`` and ``found_edges``, and (for a
+    :class:`~icwm_mj.envs.ground_truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
+    ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
+    act in some, but under half, of the states)."""
+    from .metrics import auroc, average_precision
+
     m = discovery.view_mask
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
     out = graph_metrics(m, true)
     out["true_edges"] = float(np.asarray(true, bool).sum())
     out["found_edges"] = float(m.binary.sum())
+    if hasattr(truth, "sub"):
+        # "definite" scores leave out the entries that act in some but under half of the states
+        # (contacts, walls, door toggles): neither a found nor a missed edge there is an error
+        frac = truth.sub("fractions", m.inputs, m.outputs)
+        keep = ~((frac > 0) & ~np.asarray(true, bool))
+        t, b, sft = np.asarray(true, bool)[keep], m.binary[keep], m.soft[keep]
+        out["shd_definite"] = float((t != b).sum())
+        out["auroc_definite"] = auroc(sft[None, :], t[None, :].astype(float))
+        out["average_precision_definite"] = average_precision(sft[None, :], t[None, :].astype(float))
+        out["atypical_entries"] = float((~keep).sum())
     return out
 
 

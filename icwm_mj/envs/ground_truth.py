@@ -185,7 +185,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
                        seed: int = 0, progress: bool = False, expert: Any = None,
                        sigmas: Sequence[float] = STATE_SIGMAS,
                        sampler: Callable[[Sim, np.random.Generator], None] | None = None,
-                       cache: bool | None = None) -> CausalGraph:
+                       resolution: float | None = None, cache: bool | None = None) -> CausalGraph:
     """Measure the graph of ``env`` over ``n_worlds * rounds`` sampled states.
 
     ``rounds`` defaults to ``ceil(n_states / n_worlds)``. With the default sampler the worlds
@@ -198,13 +198,15 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
 
     rounds = int(np.ceil(n_states / n_worlds)) if rounds is None else int(rounds)
     thresholds = settings_for(env).discovery.threshold_actions
+    if resolution is None:
+        resolution = settings_for(env).discovery.truth_resolution
     if cache is None:
         cache = sampler is None and expert is None and layout is None
     sim = make(env, layout=layout, obs=obs, n_agents=n_agents, batch=n_worlds, seed=seed)
     key = {"version": VERSION, "env": env, "obs": obs, "n_agents": sim.n_agents,
            "layout_hash": sim.layout.hash, "n_worlds": n_worlds, "rounds": rounds, "warmup": warmup,
            "burnin": burnin, "delta": delta, "atol": atol, "seed": seed, "sigmas": list(sigmas),
-           "thresholds": list(thresholds)}
+           "thresholds": list(thresholds), "resolution": resolution}
     path = _cache_path(key) if cache else None
     if path is not None and path.exists():
         try:
@@ -214,10 +216,11 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     rng = np.random.default_rng(seed + 1)
     names_in = sim.schema.names + sim.action_schema.names
     n_s, n_in = len(sim.schema), len(names_in)
-    counts = np.zeros((n_in, n_s), np.int64)
-    valid = np.zeros((n_in, n_s), np.int64)
     shape = (sim.B, sim.n_agents, sim.action_dim)
     thr_cols = {k for k, lab in enumerate(sim.action_labels) if lab in thresholds}
+    switched = np.array([k < n_s and sim.schema.vars[k].tag == "door" for k in range(n_in)])
+    for k in range(n_s, n_in):
+        switched[k] = (k - n_s) % sim.action_dim in thr_cols
     source = None
     expert_id = None
     if sampler is None:
@@ -232,7 +235,9 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
         sim.step(u)
         return sim.true_state(), sim.state() == MISSING
 
-    for _ in tqdm(range(rounds), desc=f"ground truth {env}/{obs}", disable=not progress):
+    resp = np.zeros((rounds, n_in, sim.B, n_s))          # |out - base|, NaN where not measured
+    before, after, acts = [], [], []
+    for r in tqdm(range(rounds), desc=f"ground truth {env}/{obs}", disable=not progress):
         if source is None:
             sampler(sim, rng)
             u = rng.uniform(-1, 1, shape) * 0.9
@@ -240,8 +245,13 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             source.roll(warmup)
             u = source.actions()
         snap = sim.get_state()
+        s0 = sim.true_state()
         observed_in = np.concatenate([sim.state() != MISSING, np.ones((sim.B, n_in - n_s), bool)], axis=1)
         base, missing_out = next_state(u)
+        before.append(s0)
+        after.append(base)
+        acts.append(u.reshape(sim.B, -1).copy())
+        resp[r] = np.nan
         for k, name in enumerate(names_in):
             sim.set_state(snap)
             u_k = u
@@ -257,16 +267,31 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
                     u_k[:, a, c] = np.where(u[:, a, c] + delta <= 1.0, u[:, a, c] + delta, u[:, a, c] - delta)
             out, _ = next_state(u_k)
             measured = ~missing_out & observed_in[:, k:k + 1]
-            changed = (np.abs(out - base) > atol) & measured
-            counts[k] += changed.sum(axis=0)
-            valid[k] += measured.sum(axis=0)
+            resp[r, k] = np.where(measured, np.abs(out - base), np.nan)
         sim.set_state(snap)
         if source is None:
             sim.step(u)
         else:
             source.step(u)
+    # standardised response: a one-sd change of a continuous input (|Δout| / δ · sd(in)), or the
+    # switch of a discrete one (|Δout|), in units of the output's one-step change sd(s_{t+1} - s_t)
+    s0, s1, ua = (np.concatenate(x) for x in (before, after, acts))
+    sd_in = np.concatenate([s0.std(axis=0), ua.std(axis=0)])
+    sd_step = (s1 - s0).std(axis=0)
+    scale = np.where(switched, 1.0, sd_in / delta)[:, None] / np.where(sd_step > 0, sd_step, np.inf)[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        measured = ~np.isnan(resp)
+        acted = measured & (resp > atol)
+        if resolution:
+            # inputs or outputs without spread in the sample (set states) keep the atol rule only
+            free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
+            acted &= (resp * scale[None, :, None, :] >= resolution) | free[None, :, None, :]
+    counts = acted.sum(axis=(0, 2)).astype(np.int64)
+    valid = measured.sum(axis=(0, 2)).astype(np.int64)
+    gain = np.where(acted, resp, 0.0).sum(axis=(0, 2)) / np.maximum(counts, 1)
     meta = {**key, "expert": expert_id, "sampler": "sigma-mixture" if source is not None else
-            getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL}
+            getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL,
+            "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist()}
     graph = CausalGraph(names_in, sim.schema.names, counts, valid, n_worlds * rounds, meta)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)

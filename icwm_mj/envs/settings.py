@@ -46,6 +46,10 @@ class DiscoverySettings:
         threshold_actions: action components that act through a threshold (``interact > 0``):
             the ground truth intervenes on them by switching them across it.
         kappa, eps: the soft mask Γ = σ(log(α / (p + ε)) / κ) (paper: κ = 1).
+        truth_resolution: the ground truth counts an edge in a state when a one-sd change of the
+            input (or the switch of a discrete one) moves the output by at least this many sd of
+            the output's one-step change; the paper's tolerance ε in std-div that sizes the
+            datasets (0.1; 0.5 for two_door).
     """
 
     ci_test: str = "robust_parcorr"
@@ -61,6 +65,7 @@ class DiscoverySettings:
     threshold_actions: tuple[str, ...] = ()
     kappa: float = 1.0
     eps: float = 1e-12
+    truth_resolution: float = 0.1
 
     def __post_init__(self) -> None:
         if self.ci_test not in ("robust_parcorr", "parcorr", "gsquared"):
@@ -92,7 +97,7 @@ class EnvSettings:
 SETTINGS: dict[str, EnvSettings] = {
     "navigation": EnvSettings("navigation", DiscoverySettings()),
     "give_way": EnvSettings("give_way", DiscoverySettings()),
-    "two_door": EnvSettings("two_door", DiscoverySettings(threshold_actions=("interact",))),
+    "two_door": EnvSettings("two_door", DiscoverySettings(threshold_actions=("interact",), truth_resolution=0.5)),
 }
 
 

@@ -56,3 +56,53 @@ def test_give_way_actions_only_move_their_own_agent():
     assert set(g.children("agent0.ux")) <= {"agent0.x", "agent0.y", "agent0.vx", "agent0.vy", "rel.dx", "rel.dy"}
     assert "agent0.vx" in g.children("agent0.ux")
     assert g.children("rel.dx") == []
+
+
+# ---------------------------------------------------------------- the defined, stable truth
+import pytest  # noqa: E402
+
+
+@pytest.mark.parametrize("env", [pytest.param("navigation", marks=pytest.mark.slow), "give_way",
+                                 pytest.param("two_door", marks=pytest.mark.slow)])
+def test_typical_graph_is_the_same_for_two_seeds(env):
+    a = ground_truth_graph(env, seed=0, cache=False)
+    b = ground_truth_graph(env, seed=1, cache=False)
+    assert a.n_samples >= 1024
+    assert np.array_equal(a.typical, b.typical), [
+        (a.inputs[i], a.outputs[j], a.fractions[i, j], b.fractions[i, j])
+        for i, j in zip(*np.nonzero(a.typical != b.typical))]
+    assert ((a.fractions >= 0) & (a.fractions <= 1)).all()
+    assert (a.typical <= a.possible).all() and np.array_equal(a.adjacency, a.typical)
+    # every agent's own integrator chain is typical
+    for i in range(a.meta["n_agents"]):
+        assert {f"agent{i}.x", f"agent{i}.vx"} <= set(a.parents(f"agent{i}.x"))
+        assert f"agent{i}.vx" in a.parents(f"agent{i}.vx")
+
+
+def test_fractions_roundtrip_and_restriction(tmp_path):
+    g = ground_truth_graph("give_way", n_states=256, seed=3, cache=False)
+    again = CausalGraph.load(g.save(tmp_path / "g.json"))
+    assert np.array_equal(again.fractions, g.fractions) and np.array_equal(again.possible, g.possible)
+    sub = g.sub("typical", ["agent0.vx", "agent0.ux"], ["agent0.x", "agent0.vx"])
+    assert sub.shape == (2, 2) and sub[0, 1] and sub[1, 1]
+    with pytest.raises(KeyError, match="nope"):
+        g.sub("typical", ["nope"], None)
+
+
+def test_interact_is_switched_across_its_threshold():
+    g = ground_truth_graph("two_door", n_states=512, seed=0, cache=False)
+    # facing a door within reach in some sampled states: interact toggles it
+    assert "door_red.state" in g.children("agent0.interact", which="possible")
+    assert 0 < g.fractions[g.inputs.index("agent0.interact"), g.outputs.index("door_red.state")] < 0.5
+    # a door flip persists to the next step; door positions are layout constants
+    assert "door_red.state" in g.parents("door_red.state")
+    assert g.parents("door_red.x", which="possible") == []
+
+
+def test_ground_truth_cache_is_reused(tmp_path, monkeypatch):
+    monkeypatch.setenv("ICWM_CACHE", str(tmp_path))
+    g = ground_truth_graph("give_way", n_states=256, seed=5)
+    files = list((tmp_path / "ground_truth").glob("*.json"))
+    assert len(files) == 1
+    again = ground_truth_graph("give_way", n_states=256, seed=5)
+    assert np.array_equal(again.counts, g.counts) and again.meta["seed"] == 5

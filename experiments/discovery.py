@@ -1,0 +1,237 @@
+"""The σ study (claim C3): does causal-graph error fall as the interventional strength σ grows?
+
+``python -m experiments.discovery --env E [--profile smoke|paper] [--seeds 5]`` collects D_σ for
+σ in {0.01, 0.25, 0.5, 0.75, 0.99} x the env's observation modes x seeds (the profile's
+cardinality), runs PC and PCMCI+ with the env's discovery settings on the discovery view, scores
+each graph against the ground truth (``typical`` edges), and writes ``results/discovery/``:
+
+* ``ENV-PROFILE.csv``: one row per run (metrics, seconds, transitions);
+* ``spearman-PROFILE.csv``: Spearman(σ, metric) and p-value per env x obs x algorithm x metric;
+* ``ENV-PROFILE.png`` / ``.pdf``: the paper's discovery figure (metric vs σ, ±1 sd over seeds);
+* ``truth-ENV.png``: the ground truth's edge fractions on the discovery view;
+* ``README.md``: the tables and the per-env verdict on C3, regenerated from every CSV present.
+
+Each finished run is kept under ``data/discovery/ENV/PROFILE/runs`` and reused (interrupt and
+rerun to resume). ``--report`` only regenerates the report from the CSVs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from icwm_mj.discovery.study import METRICS, STUDY_SIGMAS, sigma_study, spearman_table
+from icwm_mj.io import atomic_write_text
+
+OUT = Path("results/discovery")
+ENVS = ("give_way", "navigation", "two_door")
+FIG_METRICS = (("shd", "SHD (binary)"), ("spectral_binary", "spectral (binary)"),
+               ("frobenius_binary", "Frobenius (binary)"), ("l1_shd", "SHD (soft, κ=1)"),
+               ("spectral", "spectral (soft, κ=1)"), ("frobenius", "Frobenius (soft, κ=1)"),
+               ("auroc", "AUROC"), ("average_precision", "AP"))
+CSV_FIELDS = ("env", "n_agents", "obs", "sigma", "seed", "algorithm", "profile", "transitions", "episodes",
+              "seconds", "true_edges", "found_edges", "atypical_entries", "shd", "l1_shd", "frobenius",
+              "frobenius_binary", "spectral", "spectral_binary", "normalized_spectral",
+              "normalized_spectral_binary", "auroc", "average_precision", "shd_definite", "auroc_definite",
+              "average_precision_definite", "dropped")
+
+
+def write_csv(path: Path, rows: list[dict], fields) -> None:
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (";".join(r[k]) if isinstance(r.get(k), list) else r.get(k)) for k in fields})
+    atomic_write_text(path, buf.getvalue())
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k, v in r.items():
+            if k in ("env", "obs", "algorithm", "profile", "dropped"):
+                continue
+            try:
+                r[k] = float(v)
+            except (TypeError, ValueError):
+                pass
+    return rows
+
+
+def figure(rows: list[dict], env: str, profile: str, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 4, figsize=(16, 7), constrained_layout=True)
+    groups = sorted({(r["obs"], r["algorithm"]) for r in rows})
+    for ax, (metric, title) in zip(axes.ravel(), FIG_METRICS):
+        for obs, alg in groups:
+            rs = [r for r in rows if r["obs"] == obs and r["algorithm"] == alg]
+            sig = sorted({r["sigma"] for r in rs})
+            vals = [[r[metric] for r in rs if r["sigma"] == s and np.isfinite(r[metric])] for s in sig]
+            mean = np.array([np.mean(v) if v else np.nan for v in vals])
+            sd = np.array([np.std(v) if v else np.nan for v in vals])
+            line, = ax.plot(sig, mean, marker="o", ls="-" if alg == "pcmciplus" else "--",
+                            label=f"{'PCMCI+' if alg == 'pcmciplus' else 'PC'} / {obs}")
+            ax.fill_between(sig, mean - sd, mean + sd, color=line.get_color(), alpha=0.2)
+        ax.set_title(title)
+        ax.set_xlabel("σ")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{env}: recovered-graph error vs σ ({profile} profile, ±1 sd over seeds)")
+    paths = []
+    for ext in ("png", "pdf"):
+        p = out / f"{env}-{profile}.{ext}"
+        fig.savefig(p, dpi=110)
+        paths.append(p)
+    plt.close(fig)
+    return paths
+
+
+def truth_figure(env: str, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from icwm_mj.discovery.view import discovery_view
+    from icwm_mj.envs.ground_truth import ground_truth_graph
+    from icwm_mj.envs.registry import make
+
+    g = ground_truth_graph(env)
+    sim = make(env)
+    v = discovery_view(sim.schema, sim.action_schema)
+    f = g.sub("fractions", v.names, v.state_names)
+    fig, ax = plt.subplots(figsize=(0.45 * len(v.state_names) + 3, 0.35 * len(v.names) + 2),
+                           constrained_layout=True)
+    im = ax.imshow(f, vmin=0, vmax=1, cmap="viridis")
+    ax.set_xticks(range(len(v.state_names)), v.state_names, rotation=90, fontsize=7)
+    ax.set_yticks(range(len(v.names)), v.names, fontsize=7)
+    for i, j in zip(*np.nonzero(f >= 0.5)):
+        ax.text(j, i, "•", ha="center", va="center", color="red", fontsize=8)
+    ax.set_xlabel("output (t+1)")
+    ax.set_ylabel("input (t)")
+    ax.set_title(f"{env} ground truth: fraction of states (• typical)")
+    fig.colorbar(im, ax=ax, shrink=0.6)
+    p = out / f"truth-{env}.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def _fmt(x: float, nd: int = 3) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def report(out: Path = OUT) -> Path:
+    """Regenerate ``README.md`` (and the Spearman CSVs) from every ``ENV-PROFILE.csv`` present."""
+    tables = sorted(out.glob("*-*.csv"))
+    tables = [t for t in tables if not t.name.startswith("spearman")]
+    lines = ["# Causal discovery vs interventional strength σ (claim C3)", "",
+             "Generated by `python -m experiments.discovery` (see the README's Discovery section for "
+             "settings, the discovery view and the ground truth). Graph error is scored on the "
+             "discovery view against the ground truth's `typical` edges.", ""]
+    by_profile: dict[str, list[dict]] = {}
+    for t in tables:
+        env, profile = t.stem.rsplit("-", 1)
+        by_profile.setdefault(profile, []).extend(read_csv(t))
+    for profile, rows in sorted(by_profile.items()):
+        sp = spearman_table(rows, metrics=METRICS + ("shd_definite",))
+        write_csv(out / f"spearman-{profile}.csv", sp, ("env", "obs", "algorithm", "metric", "rho", "p", "n"))
+        lines += [f"## Profile `{profile}`", ""]
+        lines += ["### Mean metrics per σ (over seeds)", "",
+                  "| env | obs | alg | σ | runs | transitions | true edges | SHD | SHD definite | AUROC | AP | "
+                  "spectral (bin) | Frobenius (bin) | seconds |", "|" + "---|" * 14]
+        for key in sorted({(r["env"], r["obs"], r["algorithm"]) for r in rows}):
+            for s in sorted({r["sigma"] for r in rows}):
+                rs = [r for r in rows if (r["env"], r["obs"], r["algorithm"]) == key and r["sigma"] == s]
+                if not rs:
+                    continue
+
+                def m(k):
+                    v = [r[k] for r in rs if isinstance(r[k], float) and np.isfinite(r[k])]
+                    return float(np.mean(v)) if v else float("nan")
+                lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {s:.2f} | {len(rs)} | {m('transitions'):.0f} | "
+                             f"{m('true_edges'):.0f} | {m('shd'):.1f} | {m('shd_definite'):.1f} | {_fmt(m('auroc'))} | "
+                             f"{_fmt(m('average_precision'))} | {_fmt(m('spectral_binary'), 2)} | "
+                             f"{_fmt(m('frobenius_binary'), 2)} | {m('seconds'):.2f} |")
+        lines += ["", "### Spearman(σ, metric) over all runs (ρ < 0 for an error metric, ρ > 0 for AUROC/AP, "
+                  "means recovery improves with σ)", "",
+                  "| env | obs | alg | SHD ρ (p) | spectral bin ρ (p) | Frobenius bin ρ (p) | Frobenius soft ρ (p) | "
+                  "AUROC ρ (p) | AP ρ (p) | C3 |", "|" + "---|" * 10]
+        for key in sorted({(r["env"], r["obs"], r["algorithm"]) for r in sp}):
+            d = {r["metric"]: r for r in sp if (r["env"], r["obs"], r["algorithm"]) == key}
+
+            def c(k):
+                r = d.get(k)
+                return "–" if r is None else f"{_fmt(r['rho'], 2)} ({r['p']:.1g})"
+            verdict = _verdict(d)
+            lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {c('shd')} | {c('spectral_binary')} | "
+                         f"{c('frobenius_binary')} | {c('frobenius')} | {c('auroc')} | {c('average_precision')} | "
+                         f"{verdict} |")
+        lines += [""]
+        for env in sorted({r["env"] for r in rows}):
+            lines += [f"![{env}]({env}-{profile}.png)", ""]
+    notes = out / "NOTES.md"
+    if notes.exists():
+        lines += [notes.read_text().strip(), ""]
+    path = out / "README.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def _verdict(d: dict) -> str:
+    """agree: SHD and Frobenius (binary) both fall with σ at p < 0.05; disagree: either rises
+    at p < 0.05; otherwise no significant trend."""
+    errs = [d.get(k) for k in ("shd", "frobenius_binary")]
+    if any(e is None or not np.isfinite(e["rho"]) for e in errs):
+        return "no trend (constant)"
+    if all(e["rho"] < 0 and e["p"] < 0.05 for e in errs):
+        return "**agrees**"
+    if any(e["rho"] > 0 and e["p"] < 0.05 for e in errs):
+        return "**disagrees** (error rises)"
+    return "no significant trend"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", choices=ENVS, action="append", help="env (repeat for several; default all)")
+    ap.add_argument("--profile", default="smoke", choices=("smoke", "paper"))
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    ap.add_argument("--obs", action="append", help="observation modes (default: every mode of the env)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--report", action="store_true", help="only regenerate the report from the CSVs")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    envs = args.env or list(ENVS)
+    if not args.report:
+        for env in envs:
+            runs = Path("data/discovery") / env / args.profile / "runs"
+            rows = sigma_study(env, args.profile, out=runs, obs_modes=args.obs, sigmas=STUDY_SIGMAS,
+                               seeds=tuple(range(args.seeds)), progress=not args.no_progress)
+            write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
+            figure(rows, env, args.profile, out)
+            truth_figure(env, out)
+            (out / f"{env}-{args.profile}.json").unlink(missing_ok=True)
+    for t in out.glob("*-*.csv"):
+        if t.name.startswith("spearman"):
+            continue
+        env, profile = t.stem.rsplit("-", 1)
+        figure(read_csv(t), env, profile, out)
+    print(json.dumps({"report": str(report(out))}))
+
+
+if __name__ == "__main__":
+    main()
