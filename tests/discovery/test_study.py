@@ -1,0 +1,98 @@
+"""discover_dataset / graph_scores / sigma_study on real collected data."""
+
+import json
+
+import numpy as np
+import pytest
+
+from icwm_mj.collect.datasets import CollectSpec, collect
+from icwm_mj.discovery.study import Discovery, discover_dataset, graph_scores, sigma_study, spearman_table
+from icwm_mj.envs.ground_truth import ground_truth_graph
+from icwm_mj.envs.settings import SETTINGS, DiscoverySettings, settings_for
+from icwm_mj.experts import load_expert
+
+
+@pytest.fixture(scope="module")
+def give_way_99():
+    spec = CollectSpec("give_way", "train", "full", None, 0.99, transitions=30_030, seed=0)
+    return collect(spec, load_expert("give_way"), progress=False)
+
+
+def test_settings_are_the_papers_table():
+    for env, s in SETTINGS.items():
+        d = s.discovery
+        assert (d.tau_min, d.tau_max, d.pc_alpha, d.alpha_level) == (1, 1, 0.1, 0.005), env
+        assert (d.max_conds_py, d.max_conds_px, d.missing_flag) == (3, 0, -99.0), env
+    with pytest.raises(ValueError, match="gsquared needs discretize"):
+        DiscoverySettings(ci_test="gsquared")
+    with pytest.raises(KeyError, match="known"):
+        settings_for("nope")
+
+
+def test_discovery_on_give_way_recovers_the_physics(give_way_99):
+    d = discover_dataset(give_way_99, "pcmciplus")
+    assert isinstance(d, Discovery) and d.seconds > 0
+    assert d.view_names == tuple(d.result["var_names"])
+    assert d.mask.inputs == give_way_99.schema.names + give_way_99.action_schema.names
+    assert d.mask.outputs == give_way_99.schema.names and d.mask.soft.shape == (14, 10)
+    assert d.result["graph"].shape == (12, 12, 2) and (d.result["graph"][:, :, 0] == "").all()  # tau_min 1
+    s = graph_scores(d, ground_truth_graph("give_way"))
+    assert s["true_edges"] >= 16
+    assert s["auroc"] >= 0.9 and s["shd"] <= 0.3 * s["true_edges"], s
+    for i in (0, 1):   # every agent's own integrator chain is found
+        assert {f"agent{i}.x", f"agent{i}.vx"} <= set(d.view_mask.parents(f"agent{i}.x"))
+        assert f"agent{i}.ux" in d.view_mask.parents(f"agent{i}.vx")
+    pc = discover_dataset(give_way_99, "pc")
+    assert pc.algorithm == "pc" and pc.mask.soft.shape == (14, 10)
+    with pytest.raises(ValueError, match="algorithm"):
+        discover_dataset(give_way_99, "lingam")
+
+
+def test_perfect_mask_scores_zero_error(give_way_99):
+    d = discover_dataset(give_way_99, "pcmciplus")
+    truth = ground_truth_graph("give_way")
+    t = truth.sub("typical", d.view_mask.inputs, d.view_mask.outputs)
+    p = np.where(t, 0.0, 1.0)
+    from icwm_mj.discovery.study import _mask
+    perfect = Discovery(d.result, d.view_names, _mask(d.view_mask.inputs, d.view_mask.outputs, p, d.settings),
+                        d.mask, 0.0, "pcmciplus", d.settings, d.view)
+    s = graph_scores(perfect, truth)
+    assert s["shd"] == 0 and s["frobenius_binary"] == 0 and s["auroc"] == 1.0 and s["spectral_binary"] == 0
+
+
+def test_terminal_frame_makes_door_states_vary():
+    spec = CollectSpec("two_door", "train", "full", None, 0.0, transitions=3_000, seed=0)
+    ds = collect(spec, load_expert("two_door", kind="scripted"), progress=False)
+    assert ds.terminated.any()
+    eps, names = ds.pcmci_episodes(terminal=True)
+    blue = names.index("door_blue.state")
+    # blue opens only in the step that ends an episode: without the terminal frame it is constant
+    assert np.concatenate([e[:-1, blue] for e in eps]).max() == 0 and max(e[-1, blue] for e in eps) == 1
+    assert all((e[-1, len(ds.schema):] == -99).all() for e in eps)
+    d = discover_dataset(ds, "pcmciplus")
+    assert "door_blue.state" not in d.result["dropped"]
+
+
+def test_sigma_study_resumes_and_ranks(tmp_path):
+    kw = dict(out=tmp_path / "runs", data_root=tmp_path / "data", obs_modes=("full",), sigmas=(0.25, 0.99),
+              seeds=(0, 1), progress=False)
+    rows = sigma_study("give_way", "smoke", **kw)
+    assert len(rows) == 2 * 2 * 2 and {r["algorithm"] for r in rows} == {"pc", "pcmciplus"}
+    assert all(r["transitions"] == 2000 and 0 <= r["auroc"] <= 1 for r in rows)
+    files = sorted((tmp_path / "runs" / "runs").glob("*.json"))
+    assert len(files) == 8
+    first = json.loads(files[0].read_text())
+    first["shd"] = 123.0   # a finished run is read back, not recomputed
+    files[0].write_text(json.dumps(first))
+    again = sigma_study("give_way", "smoke", **kw)
+    assert 123.0 in [r["shd"] for r in again]
+    sp = spearman_table(rows)
+    assert {(r["obs"], r["algorithm"]) for r in sp} == {("full", "pc"), ("full", "pcmciplus")}
+    assert all(np.isnan(r["rho"]) or -1 <= r["rho"] <= 1 for r in sp)
+
+
+def test_spearman_sign():
+    rows = [{"env": "e", "obs": "full", "algorithm": "pc", "sigma": s, "shd": 10 - 10 * s + k, "auroc": s}
+            for s in (0.01, 0.5, 0.99) for k in (0, 0.1)]
+    sp = {r["metric"]: r for r in spearman_table(rows, metrics=("shd", "auroc"))}
+    assert sp["shd"]["rho"] < -0.8 and sp["shd"]["p"] < 0.05 and sp["auroc"]["rho"] > 0.8

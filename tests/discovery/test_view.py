@@ -1,0 +1,79 @@
+"""The discovery view: which variables discovery sees and how masks extend to derived ones."""
+
+import numpy as np
+import pytest
+
+from icwm_mj.discovery.mask import LaggedMask, soft_mask
+from icwm_mj.discovery.view import discovery_view, expand_mask
+from icwm_mj.envs.registry import make
+from icwm_mj.envs.schema import Schema, Var
+
+
+def test_navigation_view_is_positions_velocities_and_actions():
+    sim = make("navigation", n_agents=2)
+    v = discovery_view(sim.schema, sim.action_schema)
+    assert v.state_names == ("agent0.x", "agent0.y", "agent0.vx", "agent0.vy",
+                             "agent1.x", "agent1.y", "agent1.vx", "agent1.vy")
+    assert v.action_names == ("agent0.ux", "agent0.uy", "agent1.ux", "agent1.uy")
+    assert v.derived["agent1.goal0.dy"] == ("agent1.y",)
+    assert set(v.derived["agent0.lidar05"]) == {"agent0.x", "agent0.y", "agent1.x", "agent1.y"}
+    assert len(v.derived) == 40 - 8 and v.static == ()
+    assert v.inputs == sim.schema.names + sim.action_schema.names
+
+
+def test_give_way_and_two_door_views():
+    sim = make("give_way")
+    v = discovery_view(sim.schema, sim.action_schema)
+    assert v.derived == {"rel.dx": ("agent0.x", "agent1.x"), "rel.dy": ("agent0.y", "agent1.y")}
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    assert "door_red.state" in v.state_names and "agent1.vyaw" in v.state_names
+    assert set(v.static) == {"door_red.x", "door_red.y", "door_blue.x", "door_blue.y"}
+    assert len(v.names) == 16 + 6
+
+
+def test_unknown_tag_and_missing_sources_are_named():
+    bad = Schema((Var("agent0.x", "position", 0), Var("r", "reward")))
+    with pytest.raises(ValueError, match="'r'.*reward"):
+        discovery_view(bad, Schema((Var("agent0.ux", "action", 0),)))
+    orphan = Schema((Var("agent0.x", "position", 0), Var("agent1.goal0.dy", "goal", 1)))
+    with pytest.raises(ValueError, match="agent1.goal0.dy"):
+        discovery_view(orphan, Schema((Var("agent0.ux", "action", 0),)))
+
+
+def test_expanded_mask_gates_derived_variables_by_their_definition():
+    sim = make("give_way")
+    v = discovery_view(sim.schema, sim.action_schema)
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0.2, 1.0, (len(v.names), len(v.state_names)))
+    ix = {n: k for k, n in enumerate(v.names)}
+    ox = {n: k for k, n in enumerate(v.state_names)}
+    p[ix["agent1.x"], ox["agent0.vx"]] = 1e-6        # agent1.x drives agent0.vx
+    p[ix["agent0.ux"], ox["agent1.x"]] = 1e-5        # agent0.ux drives agent1.x
+    m = LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
+    full = expand_mask(m, v)
+    assert full.inputs == sim.schema.names + sim.action_schema.names and full.outputs == sim.schema.names
+    fi = {n: k for k, n in enumerate(full.inputs)}
+    fo = {n: k for k, n in enumerate(full.outputs)}
+    # a view entry is copied
+    assert full.p_values[fi["agent1.x"], fo["agent0.vx"]] == 1e-6
+    # derived input rel.dx = |x0 - x1| is open where agent0.x or agent1.x is a parent
+    assert full.p_values[fi["rel.dx"], fo["agent0.vx"]] == 1e-6
+    assert full.binary[fi["rel.dx"], fo["agent0.vx"]] and not full.binary[fi["rel.dy"], fo["agent0.vx"]]
+    # derived output rel.dx has the parents of agent0.x and agent1.x
+    assert full.p_values[fi["agent0.ux"], fo["rel.dx"]] == 1e-5
+    assert full.p_values[fi["agent0.vx"], fo["rel.dx"]] == min(p[ix["agent0.vx"], ox["agent0.x"]],
+                                                               p[ix["agent0.vx"], ox["agent1.x"]])
+    assert np.allclose(full.soft, soft_mask(full.p_values, 0.005))
+    assert full.gate.shape == (len(full.inputs),)
+
+
+def test_static_variables_are_closed():
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    p = np.full((len(v.names), len(v.state_names)), 1e-9)
+    m = LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
+    full = expand_mask(m, v)
+    k = full.inputs.index("door_red.x")
+    assert (full.p_values[k] == 1).all() and (full.p_values[:, full.outputs.index("door_blue.y")] == 1).all()
+    assert full.binary.sum() == len(v.names) * len(v.state_names)
