@@ -8,14 +8,14 @@
 
 Every written layout is loaded into its simulator (``icwm_mj.envs.make(env, layout=...)``) and
 stepped once before anything is written, so what lands on disk is known to load. Next to the
-three files goes ``{stem}.json``, a manifest with each file's sha256 and the layout hash.
-A malformed spec exits with status 2 and a message naming the offending field.
+three files goes ``{stem}.json``, a self-hashed manifest (``icwm_mj.io``) with each file's sha256 and
+the layout hash. A malformed or impossible spec exits with status 2 and a one-line message naming the
+offending field (the validator's rules: README, "Layout specs").
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from icwm_mj.envs.registry import ENVS, make
-from icwm_mj.io import atomic_write_text, sha256_file
+from icwm_mj.io import sha256_file, write_manifest
 from icwm_mj.scenes.builder import export_mjcf
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.layout import Layout, LayoutError
@@ -45,9 +45,11 @@ def build(layout: Layout, out: Path) -> dict[str, Path]:
         "mjcf": export_mjcf(layout, ENVS[layout.env].physics(), out / f"{stem}.xml"),
         "png": save_layout(layout, out / f"{stem}.png"),
     }
-    manifest = {"schema_version": 1, "env": layout.env, "name": layout.name, "layout_hash": layout.hash,
+    manifest = {"format": "icwm-mj/layout", "schema_version": 1, "env": layout.env, "name": layout.name,
+                "layout_hash": layout.hash,
                 "files": {k: {"path": p.name, "sha256": sha256_file(p)} for k, p in files.items()}}
-    files["manifest"] = atomic_write_text(out / f"{stem}.json", json.dumps(manifest, indent=2) + "\n")
+    write_manifest(out / f"{stem}.json", manifest)          # self-hashed (icwm_mj.io)
+    files["manifest"] = out / f"{stem}.json"
     return files
 
 
@@ -90,7 +92,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(listing())
         return 0
     if args.gallery:
-        for path in gallery(args.gallery):
+        try:
+            paths = gallery(args.gallery)
+        except OSError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        for path in paths:
             print(path)
         return 0
     if args.env is None and args.spec is None:
@@ -99,8 +106,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         layout = Layout.load(args.spec) if args.spec else default_layout(args.env)
         layout = apply_shifts(layout, args.shift)
         files = build(layout, args.out)
-    except (LayoutError, ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (LayoutError, ValueError, OSError, RuntimeError) as exc:   # one line, never a traceback
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     for kind, path in files.items():
         print(f"{kind:8s} {path}")

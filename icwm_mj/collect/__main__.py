@@ -53,19 +53,35 @@ def main(argv: list[str] | None = None) -> int:
     for m in modes:
         if m not in ENVS[args.env].obs_modes:
             p.error(f"--obs {m}: env {args.env} supports {ENVS[args.env].obs_modes}")
+    if args.seed < 0:
+        p.error(f"--seed {args.seed}: must be >= 0")
     prof = PROFILES[args.profile]
     root = run_dir(args.out, args.env, args.agents, args.profile, args.seed)
+    plan = []                      # validate every argument (specs, experts) before writing anything
+    try:
+        for obs in modes:
+            specs = []
+            if "train" in args.what:
+                specs += train_specs(args.env, prof, obs=obs, n_agents=args.agents, sigmas=tuple(args.sigma),
+                                     seed=args.seed)
+            if "eval" in args.what:
+                specs += eval_specs(args.env, prof, obs=obs, n_agents=args.agents, seed=args.seed)
+            plan.append((obs, load_expert(args.env, n_agents=args.agents, obs=obs, kind=args.expert), specs))
+    except (ValueError, LookupError, OSError) as exc:
+        p.error(" ".join(str(exc).split()))
+    try:
+        return _run(args, prof, root, plan)
+    except (ValueError, LookupError, OSError, RuntimeError) as exc:   # one line, never a traceback
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace, prof, root: Path, plan: list) -> int:
     atomic_write_text(root / "run.json", json.dumps({k: (str(v) if isinstance(v, Path) else v)
                                                      for k, v in vars(args).items()}, indent=1) + "\n")
     progress = not args.no_progress
     datasets = []
-    for obs in modes:
-        expert = load_expert(args.env, n_agents=args.agents, obs=obs, kind=args.expert)
-        specs = []
-        if "train" in args.what:
-            specs += train_specs(args.env, prof, obs=obs, n_agents=args.agents, sigmas=tuple(args.sigma), seed=args.seed)
-        if "eval" in args.what:
-            specs += eval_specs(args.env, prof, obs=obs, n_agents=args.agents, seed=args.seed)
+    for obs, expert, specs in plan:
         for spec in specs:
             path = root / obs / f"{spec.stem}.arrow"
             ds = collect_to(path, spec, expert, progress=progress, overwrite=args.overwrite)

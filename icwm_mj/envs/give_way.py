@@ -25,6 +25,7 @@ import numpy as np
 from icwm_mj.envs.core import Sim
 from icwm_mj.envs.schema import Schema, Var, planar_kinematics
 from icwm_mj.scenes.builder import Physics
+from icwm_mj.scenes.layout import draw_separated, min_separation, rect_distance, spawn_boxes
 
 V_MAX = 0.5
 MIN_INPUT_NORM = 0.08
@@ -64,10 +65,19 @@ class GiveWay(Sim):
         self._noise_cols = np.array(self.schema.indices(tag="position") + self.schema.indices(tag="velocity"))
 
     def _spawn(self, ids: np.ndarray) -> None:
-        regions = self.layout.spawn * (self.n_agents if len(self.layout.spawn) == 1 else 1)
-        for i, region in enumerate(regions):
-            self.qpos[np.ix_(ids, self._qx[i])] = self.rng.uniform(region.lo, region.hi, (len(ids), 2))
-            self.mocap[ids, self._goal_mocap[i], :2] = self.layout.goals[i]
+        """Each agent uniform in its spawn region; where two regions come closer than
+        ``min_separation`` (a shared region, say), the bounded separated draw of navigation."""
+        lay = self.layout
+        regions, sep = spawn_boxes(lay), min_separation(lay.agent_radius)
+        apart = all(rect_distance(a, b) >= sep for k, a in enumerate(regions) for b in regions[:k])
+        if apart:                     # no draw can overlap: one vectorised draw per agent
+            for i, region in enumerate(regions):
+                self.qpos[np.ix_(ids, self._qx[i])] = self.rng.uniform(region.lo, region.hi, (len(ids), 2))
+        else:
+            for b in ids:
+                self.qpos[b, self._qx.ravel()] = draw_separated(self.rng, regions, sep).ravel()
+        for i in range(self.n_agents):
+            self.mocap[ids, self._goal_mocap[i], :2] = lay.goals[i]
 
     def _after_placement(self, ids: np.ndarray) -> None:
         self.prev_dist[ids] = self.goal_distances()[ids]

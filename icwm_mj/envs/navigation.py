@@ -22,6 +22,7 @@ from icwm_mj.envs.core import Sim, mask_missing
 from icwm_mj.envs.schema import MISSING, Schema, Var, planar_kinematics
 from icwm_mj.envs.sensors import lidar, ray_directions
 from icwm_mj.scenes.builder import Physics
+from icwm_mj.scenes.layout import draw_separated, min_separation, spawn_boxes
 
 DRAG = 0.25
 N_RAYS = 12
@@ -31,7 +32,7 @@ DONE_RADIUS = 0.1            # termination: every agent within the agent radius 
 FINAL_REWARD = 0.01
 COLLISION_PENALTY = -1.0
 COLLISION_GAP = 0.005
-SPAWN_MIN_DIST = 0.25        # 2r + 0.05 between any two of agents and goals
+SPAWN_MIN_DIST = 0.25        # 2r + 0.05 between any two of agents and goals (scenes.layout.min_separation)
 
 
 class Navigation(Sim):
@@ -66,18 +67,15 @@ class Navigation(Sim):
         self._peer_goal_cols = np.array(cols, dtype=np.int64)
 
     def _spawn(self, ids: np.ndarray) -> None:
-        region = self.layout.spawn[0]
-        g = self.layout.goal_region or region
+        """Agents first (each in its own spawn region, or the shared one), then random goals in
+        ``goal_region`` (VMAS order), all pairwise ``min_separation`` apart; fixed ``goals`` are
+        used as given. Bounded: see :func:`~icwm_mj.scenes.layout.draw_separated`."""
+        lay, n = self.layout, self.n_agents
+        boxes, sep = spawn_boxes(lay), min_separation(lay.agent_radius)
         for b in ids:
-            pts: list[np.ndarray] = []
-            while len(pts) < 2 * self.n_agents:  # agents first, then goals (VMAS order)
-                box = region if len(pts) < self.n_agents else g
-                p = self.rng.uniform(box.lo, box.hi)
-                if all(np.hypot(*(p - q)) >= SPAWN_MIN_DIST for q in pts):
-                    pts.append(p)
-            for i in range(self.n_agents):
-                self.qpos[b, self._qx[i]] = pts[i]
-                self.mocap[b, self._goal_mocap[i], :2] = pts[self.n_agents + i]
+            pts = draw_separated(self.rng, boxes, sep)
+            self.qpos[b, self._qx.ravel()] = pts[:n].ravel()
+            self.mocap[b, self._goal_mocap, :2] = pts[n:] if len(pts) > n else np.asarray(lay.goals, float)
 
     def intervene(self, var: str, delta: float, ids=None) -> bool:
         """Goal offsets ``agent{i}.goal{j}.dx/dy = pos_i - goal_j``: shift goal j by -delta."""

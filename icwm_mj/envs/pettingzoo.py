@@ -46,10 +46,25 @@ class SimParallelEnv(ParallelEnv):
         return self._obs(self._state), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]):
+        """One step of every live agent. An action for each agent in ``self.agents`` is required;
+        an unknown or missing key, a wrong shape, or a step after the episode ended (call
+        ``reset()``) is an error, never a silent zero action."""
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended (terminated or truncated): call reset() first")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions: expected a dict of agent name -> action, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents), key=str)
+        if unknown:
+            raise KeyError(f"actions for unknown agents {unknown} (agents: {self.agents})")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"no action for agents {missing}: every live agent must act")
         u = np.zeros((1, self.sim.n_agents, self.sim.action_dim))
         for i, a in enumerate(self.possible_agents):
-            if a in actions:
-                u[0, i] = actions[a]
+            act = np.asarray(actions[a], dtype=np.float64)
+            if act.shape != (self.sim.action_dim,):
+                raise ValueError(f"actions[{a!r}]: expected shape ({self.sim.action_dim},), got {act.shape}")
+            u[0, i] = act
         r = self.sim.step(u)
         self._state = r.state
         obs = self._obs(r.state)

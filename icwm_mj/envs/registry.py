@@ -10,7 +10,7 @@ from icwm_mj.envs.give_way import GiveWay
 from icwm_mj.envs.navigation import Navigation
 from icwm_mj.envs.two_door import TwoDoor
 from icwm_mj.scenes.defaults import default_layout
-from icwm_mj.scenes.layout import Layout
+from icwm_mj.scenes.layout import ENV_AGENTS, Layout
 
 ENVS: dict[str, type[Sim]] = {"navigation": Navigation, "give_way": GiveWay, "two_door": TwoDoor}
 AGENT_COUNTS: dict[str, tuple[int, ...]] = {"navigation": (2, 3, 4), "give_way": (2,), "two_door": (2,)}
@@ -20,8 +20,10 @@ def resolve_layout(env: str, layout: Layout | str | os.PathLike | None, n_agents
     """The layout to use: the env's default, a :class:`Layout`, or a TOML file path."""
     if env not in ENVS:
         raise ValueError(f"env {env!r}: unknown (known: {', '.join(sorted(ENVS))})")
-    if n_agents is not None and n_agents not in AGENT_COUNTS[env]:
-        raise ValueError(f"n_agents={n_agents}: env {env!r} supports {AGENT_COUNTS[env]}")
+    lo, hi = ENV_AGENTS[env]          # the layout validator's limits (AGENT_COUNTS: those with experts)
+    if n_agents is not None and (isinstance(n_agents, bool) or not isinstance(n_agents, int)
+                                 or not lo <= n_agents <= hi):
+        raise ValueError(f"n_agents={n_agents!r}: env {env!r} supports {lo} to {hi} agents")
     if layout is None:
         return default_layout(env, n_agents)
     if isinstance(layout, (str, os.PathLike)):

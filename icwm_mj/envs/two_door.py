@@ -51,6 +51,7 @@ from icwm_mj.envs.core import Sim, mask_missing
 from icwm_mj.envs.schema import MISSING, Schema, Var
 from icwm_mj.scenes.builder import Physics
 from icwm_mj.scenes.defaults import TWO_DOOR_CELL
+from icwm_mj.scenes.layout import draw_separated, min_separation, spawn_boxes
 
 DT = 0.1
 SUBSTEPS = 4
@@ -63,7 +64,6 @@ FOV_RANGE = 2.5 * TWO_DOOR_CELL
 FOV_HALF_ANGLE = np.pi / 4
 SUCCESS_DECAY = 0.9
 WRAP_EPS = 0.005              # portal trigger distance inside the wall contact distance
-SPAWN_MIN_DIST = 0.25
 AGENT_FEATURES = ("x", "y", "cos", "sin", "vx", "vy", "vyaw")
 DOOR_ORDER = ("red", "blue")
 
@@ -135,13 +135,9 @@ class TwoDoor(Sim):
         self._r = r
 
     def _spawn(self, ids: np.ndarray) -> None:
-        regions = self.layout.spawn * (self.n_agents if len(self.layout.spawn) == 1 else 1)
+        regions, sep = spawn_boxes(self.layout), min_separation(self.layout.agent_radius)
         for b in ids:
-            pts: list[np.ndarray] = []
-            while len(pts) < self.n_agents:
-                p = self.rng.uniform(regions[len(pts)].lo, regions[len(pts)].hi)
-                if all(np.hypot(*(p - q)) >= SPAWN_MIN_DIST for q in pts):
-                    pts.append(p)
+            pts = draw_separated(self.rng, regions, sep)   # bounded (scenes.layout.draw_separated)
             for i in range(self.n_agents):
                 self.qpos[b, self._qx[i]] = pts[i]
             self.qpos[b, self._yq] = self.rng.uniform(-np.pi, np.pi, self.n_agents)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from pathlib import Path
 
@@ -55,6 +56,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kind", choices=KINDS, default="default")
     p.add_argument("--json", action="store_true", help="also print the score as one JSON line")
     a = p.parse_args(argv)
+    if a.episodes < 1:
+        p.error(f"--episodes {a.episodes}: must be >= 1")
+    if a.seed < 0:
+        p.error(f"--seed {a.seed}: must be >= 0")
+    try:
+        return _run(p, a)
+    except (ValueError, LookupError, OSError, RuntimeError) as exc:   # one line, never a traceback
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+
+
+def _run(p: argparse.ArgumentParser, a: argparse.Namespace) -> int:
     if a.table:
         rows = quality_table(a.episodes, a.seed)
         print("| tag | kind | default | success rate | mean return | mean length | steps to success | frames |")

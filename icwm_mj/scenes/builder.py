@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from icwm_mj.io import atomic_write_text
-from icwm_mj.scenes.layout import Layout
+from icwm_mj.scenes.layout import Layout, LayoutError
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "mjcf"
 WALL_HEIGHT = 0.4
@@ -161,7 +161,10 @@ def build_spec(layout: Layout, physics: Physics, *, rig: bool = True) -> mujoco.
 def build_model(layout: Layout, physics: Physics, *, rig: bool = True) -> tuple[mujoco.MjModel, str]:
     """Compile the scene; returns the model and its MJCF text."""
     spec = build_spec(layout, physics, rig=rig)
-    model = spec.compile()
+    try:
+        model = spec.compile()
+    except ValueError as exc:   # validate() should make this unreachable; never MuJoCo's words alone
+        raise LayoutError("<mjcf>", f"MuJoCo could not compile the scene of layout {layout.name!r}: {exc}") from exc
     return model, spec.to_xml()
 
 

@@ -11,22 +11,36 @@ the offending field (``walls[2].hi``, ``spawn[0]``, ``goals[1]`` ...).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 import os
+import re
 import tomllib
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import tomli_w
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from icwm_mj.io import atomic_write_text
 
 TRANSITIONS = ("bounded", "wrap")
 DOOR_COLORS = ("red", "blue")
+
+# The spec language's limits (README "Layout specs"); ``icwm_mj.envs.make`` uses the same ones.
+ENV_AGENTS: dict[str, tuple[int, int]] = {"navigation": (1, 16), "give_way": (2, 2), "two_door": (2, 2)}
+MAX_COORD = 1000.0           # |x|, |y| of every corner and goal (m)
+MIN_RADIUS, MAX_RADIUS = 1e-3, 10.0
+MAX_WALLS, MAX_DOORS, MAX_ROOMS = 256, 8, 64
+MAX_GRID_CELLS = 1_000_000   # free-space grid (cells of agent_radius / 4 over bounds)
+SPAWN_GAP = 0.05             # start points at least 2 r + SPAWN_GAP apart (VMAS's rule)
+DRAW_TRIES = 200             # rejection draws per start point before the lattice fallback
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,79}")
+PART_RE = re.compile(r"[A-Za-z0-9_-]{1,40}")
 
 
 class LayoutError(ValueError):
@@ -229,59 +243,64 @@ class Layout:
         return dataclasses.replace(self, **changes)
 
     # --- geometry queries ----------------------------------------------------------------
+    def grid_axes(self, resolution: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Cell centres ``xs (nx,)``, ``ys (ny,)`` of the free-space grid over ``bounds`` (default
+        resolution: a quarter of the agent radius). The cell count is checked before anything is
+        allocated: more than ``MAX_GRID_CELLS`` is a :class:`LayoutError`."""
+        where = "agent_radius" if resolution is None else "resolution"
+        res = self.agent_radius / 4 if resolution is None else resolution
+        if isinstance(res, bool) or not isinstance(res, (int, float)) or not math.isfinite(res) or res <= 0:
+            raise LayoutError(where, f"grid resolution must be a positive number, got {res!r}")
+        (x0, y0), (x1, y1) = self.bounds.lo, self.bounds.hi
+        nx, ny = math.ceil((x1 - x0) / res - 0.5), math.ceil((y1 - y0) / res - 0.5)
+        if max(nx, 1) * max(ny, 1) > MAX_GRID_CELLS:
+            raise LayoutError("bounds" if resolution is None else "resolution",
+                              f"bounds {x1 - x0:g} x {y1 - y0:g} m at grid resolution {res:g} m "
+                              f"(agent_radius / 4) need {nx * ny:.3g} cells, at most {MAX_GRID_CELLS:,} "
+                              f"are allowed: use smaller bounds or a larger agent_radius")
+        return np.arange(x0 + res / 2, x1, res), np.arange(y0 + res / 2, y1, res)
+
     def free_grid(self, resolution: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Where an agent centre can be: cells of ``bounds`` clear of every wall by the radius.
 
         Doors count as passable (they can be opened). Returns ``(xs (nx,), ys (ny,), free (ny, nx))``
         with cell centres ``xs``, ``ys``.
         """
-        res = resolution or self.agent_radius / 4
-        (x0, y0), (x1, y1) = self.bounds.lo, self.bounds.hi
-        xs = np.arange(x0 + res / 2, x1, res)
-        ys = np.arange(y0 + res / 2, y1, res)
-        gx, gy = np.meshgrid(xs, ys)
-        free = np.ones(gx.shape, bool)
-        r = self.agent_radius - 1e-9
-        for w in self.walls:
-            # distance from the cell centre to the wall rectangle
-            dx = np.maximum(np.maximum(w.lo[0] - gx, gx - w.hi[0]), 0.0)
-            dy = np.maximum(np.maximum(w.lo[1] - gy, gy - w.hi[1]), 0.0)
-            free &= np.hypot(dx, dy) >= r
-        return xs, ys, free
+        xs, ys, free, _ = _components(self, resolution)
+        return xs.copy(), ys.copy(), free.copy()
 
     def reachable_grid(self, resolution: float | None = None,
                        sources: tuple[Rect, ...] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Free cells connected (4-neighbour flood fill) to ``sources`` (default: every spawn
-        region); same shapes as free_grid. The fill starts from the free cells whose centres lie
-        in a source, or, for a source smaller than a cell, from the cell holding its centre.
+        """Free cells connected to ``sources`` (default: every spawn region); same shapes as
+        free_grid. Two neighbouring cells (4-neighbourhood) are connected when the whole segment
+        between their centres keeps the agent radius from every wall, so a connection on the grid
+        is a real path (a gap narrower than the grid resolves is conservatively closed). A source
+        connects through the cells whose centres lie in it, or, when it holds none, through the
+        nearest free cells an L-shaped wall-free path leads to from its centre.
 
         With ``transition="wrap"`` room sides are portals, which connect nothing new: the fill is
         the same.
         """
-        xs, ys, free = self.free_grid(resolution)
-        seen = np.zeros_like(free)
-        gx, gy = np.meshgrid(xs, ys)
+        xs, ys, free, labels = _components(self, resolution)
+        keep = set()
         for s in self.spawn if sources is None else sources:
-            inside = (gx >= s.lo[0]) & (gx <= s.hi[0]) & (gy >= s.lo[1]) & (gy <= s.hi[1])
-            if not inside.any():
-                inside[np.argmin(abs(ys - s.center[1])), np.argmin(abs(xs - s.center[0]))] = True
-            seen |= inside & free
-        queue: deque[tuple[int, int]] = deque(zip(*np.nonzero(seen)))
-        while queue:
-            iy, ix = queue.popleft()
-            for jy, jx in ((iy + 1, ix), (iy - 1, ix), (iy, ix + 1), (iy, ix - 1)):
-                if 0 <= jy < len(ys) and 0 <= jx < len(xs) and free[jy, jx] and not seen[jy, jx]:
-                    seen[jy, jx] = True
-                    queue.append((jy, jx))
-        return xs, ys, seen
+            keep |= _source_labels(self, xs, ys, free, labels, s)
+        seen = np.isin(labels, sorted(keep)) & free
+        return xs.copy(), ys.copy(), seen
 
     def wall_clearance(self, x: float, y: float) -> float:
         """Distance from point (x, y) to the nearest wall (0 inside a wall; inf with no walls)."""
+        return self.clearance(_Box((x, y), (x, y)))
+
+    def clearance(self, region: Any, doors: bool = False) -> float:
+        """Smallest distance from any point of the rectangle ``region`` to a wall (and, with
+        ``doors``, to a door in its initial position); 0 where they touch, inf with none."""
         best = math.inf
-        for w in self.walls:
-            dx = max(w.lo[0] - x, x - w.hi[0], 0.0)
-            dy = max(w.lo[1] - y, y - w.hi[1], 0.0)
-            best = min(best, math.hypot(dx, dy))
+        obstacles: list[Any] = list(self.walls)
+        if doors:
+            obstacles += [_door_at_start(d) for d in self.doors]
+        for w in obstacles:
+            best = min(best, rect_distance(region, w))
         return best
 
 
@@ -318,63 +337,346 @@ def _clean(value: Any) -> Any:
     return value
 
 
+class _Box(NamedTuple):
+    """A bare rectangle (no rounding) for geometry queries: segments, points, door positions."""
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+
+
+def rect_distance(a: Any, b: Any) -> float:
+    """Distance between two axis-aligned rectangles (0 where they touch or overlap)."""
+    dx = max(b.lo[0] - a.hi[0], a.lo[0] - b.hi[0], 0.0)
+    dy = max(b.lo[1] - a.hi[1], a.lo[1] - b.hi[1], 0.0)
+    return math.hypot(dx, dy)
+
+
+def _door_at_start(d: Door) -> _Box:
+    """Where door ``d`` is at the start of an episode (slid by its length when initially open)."""
+    if not d.initially_open:
+        return _Box(d.lo, d.hi)
+    k = 0 if d.open_axis == "x" else 1
+    shift = d.hi[k] - d.lo[k]
+    lo, hi = list(d.lo), list(d.hi)
+    lo[k] += shift
+    hi[k] += shift
+    return _Box(tuple(lo), tuple(hi))
+
+
+def _block(axis: np.ndarray, lo: float, hi: float, pad: int = 0) -> slice:
+    """Indices of ``axis`` (sorted) within [lo, hi], widened by ``pad`` on each side."""
+    i0 = max(int(np.searchsorted(axis, lo, "left")) - pad, 0)
+    i1 = min(int(np.searchsorted(axis, hi, "right")) + pad, len(axis))
+    return slice(i0, i1)
+
+
+@functools.lru_cache(maxsize=64)
+def _components(layout: Layout, resolution: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(xs, ys, free, labels)``: the free-cell grid and its connected components (labels
+    (ny, nx); cells joined by wall-free segments). Cached per layout (layouts are frozen)."""
+    xs, ys = layout.grid_axes(resolution)
+    ny, nx = len(ys), len(xs)
+    r = layout.agent_radius - 1e-9
+    free = np.ones((ny, nx), bool)
+    h = np.ones((ny, max(nx - 1, 0)), bool)         # segment (xs[i], ys[j]) - (xs[i+1], ys[j])
+    v = np.ones((max(ny - 1, 0), nx), bool)         # segment (xs[i], ys[j]) - (xs[i], ys[j+1])
+    for w in layout.walls:                           # only the cells within reach of each wall
+        bx, by = _block(xs, w.lo[0] - r, w.hi[0] + r, 1), _block(ys, w.lo[1] - r, w.hi[1] + r, 1)
+        gx, gy = xs[bx][None, :], ys[by][:, None]
+        ddx = np.maximum(np.maximum(w.lo[0] - gx, gx - w.hi[0]), 0.0)
+        ddy = np.maximum(np.maximum(w.lo[1] - gy, gy - w.hi[1]), 0.0)
+        free[by, bx] &= np.hypot(ddx, ddy) >= r
+        hx = slice(bx.start, min(bx.stop, nx - 1))
+        if hx.stop > hx.start:
+            x0, x1 = xs[hx][None, :], xs[hx.start + 1:hx.stop + 1][None, :]
+            sdx = np.maximum(np.maximum(w.lo[0] - x1, x0 - w.hi[0]), 0.0)
+            h[by, hx] &= np.hypot(sdx, ddy) >= r
+        vy = slice(by.start, min(by.stop, ny - 1))
+        if vy.stop > vy.start:
+            y0, y1 = ys[vy][:, None], ys[vy.start + 1:vy.stop + 1][:, None]
+            sdy = np.maximum(np.maximum(w.lo[1] - y1, y0 - w.hi[1]), 0.0)
+            v[vy, bx] &= np.hypot(ddx, sdy) >= r
+    h &= free[:, :-1] & free[:, 1:]
+    v &= free[:-1, :] & free[1:, :]
+    idx = np.arange(ny * nx).reshape(ny, nx)
+    a = np.concatenate([idx[:, :-1][h], idx[:-1, :][v]])
+    b = np.concatenate([idx[:, 1:][h], idx[1:, :][v]])
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(ny * nx, ny * nx))
+    labels = connected_components(graph, directed=False)[1].reshape(ny, nx)
+    for arr in (xs, ys, free, labels):
+        arr.setflags(write=False)
+    return xs, ys, free, labels
+
+
+def _source_labels(layout: Layout, xs: np.ndarray, ys: np.ndarray, free: np.ndarray, labels: np.ndarray,
+                   region: Any) -> set[int]:
+    """Component labels a region (or point: lo == hi) connects to (see ``reachable_grid``)."""
+    bx, by = _block(xs, region.lo[0], region.hi[0]), _block(ys, region.lo[1], region.hi[1])
+    if bx.stop > bx.start and by.stop > by.start:
+        inside = free[by, bx]
+        if inside.any():
+            return set(np.unique(labels[by, bx][inside]).tolist())
+    cx, cy = (region.lo[0] + region.hi[0]) / 2, (region.lo[1] + region.hi[1]) / 2
+    r = layout.agent_radius - 1e-9
+    out: set[int] = set()
+    ix, iy = int(np.searchsorted(xs, cx)), int(np.searchsorted(ys, cy))
+    for jx in (ix - 1, ix):
+        for jy in (iy - 1, iy):
+            if not (0 <= jx < len(xs) and 0 <= jy < len(ys) and free[jy, jx]):
+                continue
+            px, py = float(xs[jx]), float(ys[jy])
+            for corner in ((px, cy), (cx, py)):          # the two L-shaped paths centre -> cell
+                legs = (_Box((min(cx, corner[0]), min(cy, corner[1])), (max(cx, corner[0]), max(cy, corner[1]))),
+                        _Box((min(px, corner[0]), min(py, corner[1])), (max(px, corner[0]), max(py, corner[1]))))
+                if all(layout.clearance(leg) >= r for leg in legs):
+                    out.add(int(labels[jy, jx]))
+                    break
+    return out
+
+
+def min_separation(agent_radius: float) -> float:
+    """Smallest distance between any two drawn start points (agents, random goals): 2r + 0.05,
+    VMAS's spawn rule (0.25 for r = 0.1)."""
+    return round(2 * agent_radius + SPAWN_GAP, 9)
+
+
+def spawn_boxes(layout: Layout) -> list[Rect]:
+    """The regions the env draws start points from, in draw order: one per agent (its own spawn
+    region, or the shared one), then one per agent for random goals (``goal_region``)."""
+    n = layout.n_agents
+    boxes = list(layout.spawn) if len(layout.spawn) == n else [layout.spawn[0]] * n
+    if not layout.goals and layout.goal_region is not None:
+        boxes += [layout.goal_region] * n
+    return boxes
+
+
+def lattice(box: Any, spacing: float) -> np.ndarray:
+    """(k, 2) points of a square lattice of ``spacing`` centred in ``box`` (at least one point)."""
+    axes = []
+    for a in (0, 1):
+        w = box.hi[a] - box.lo[a]
+        k = int(math.floor(w / spacing + 1e-9))
+        axes.append(box.lo[a] + (w - k * spacing) / 2 + spacing * np.arange(k + 1))
+    gx, gy = np.meshgrid(*axes)
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def lattice_count(box: Any, spacing: float) -> int:
+    """Number of points of :func:`lattice` (computed without building it)."""
+    return math.prod(int(math.floor((box.hi[a] - box.lo[a]) / spacing + 1e-9)) + 1 for a in (0, 1))
+
+
+def capacity_shortfall(boxes: list[Any], spacing: float) -> int | None:
+    """The first box index whose lattice cannot take its point, or None when every draw fits.
+
+    Sufficient condition of the lattice fallback of :func:`draw_separated`: a point on the lattice
+    of the same box blocks one lattice point (itself); any other point blocks at most four (a
+    square lattice of spacing d has at most four points within an open disc of radius d). So
+    point k always finds a free lattice point of its box when
+    ``count(box_k) >= 1 + same_k + 4 * near_k``, where ``near_k`` counts the earlier points of
+    other boxes closer than ``spacing`` to box k (points of farther boxes block nothing in it).
+    """
+    for k, box in enumerate(boxes):
+        same = sum(1 for b in boxes[:k] if b == box)
+        near = sum(1 for b in boxes[:k] if b != box and rect_distance(b, box) < spacing)
+        need = 1 + same + 4 * near
+        if lattice_count(box, spacing) < need:
+            return k
+    return None
+
+
+def draw_separated(rng: np.random.Generator, boxes: list[Any], spacing: float,
+                   tries: int = DRAW_TRIES) -> np.ndarray:
+    """(len(boxes), 2) points, point k uniform in ``boxes[k]``, pairwise at least ``spacing``
+    apart: rejection sampling (the VMAS rule) with at most ``tries`` draws per point, then, if that
+    runs out, every point again on its box's lattice (chosen at random among the free ones), which
+    always succeeds for boxes that pass :func:`capacity_shortfall` (the validator checks it).
+    """
+    pts: list[np.ndarray] = []
+    budget = tries * len(boxes)
+    while len(pts) < len(boxes) and budget > 0:
+        box = boxes[len(pts)]
+        p = rng.uniform(box.lo, box.hi)
+        budget -= 1
+        if all(np.hypot(*(p - q)) >= spacing for q in pts):
+            pts.append(p)
+    if len(pts) == len(boxes):
+        return np.array(pts).reshape(len(boxes), 2)
+    chosen = np.zeros((0, 2))
+    for k, box in enumerate(boxes):
+        cand = lattice(box, spacing)
+        if len(chosen):
+            diff = cand[:, None, :] - chosen[None, :, :]
+            cand = cand[(np.hypot(diff[..., 0], diff[..., 1]) >= spacing - 1e-12).all(axis=1)]
+        if not len(cand):
+            raise LayoutError("spawn", f"no room for start point {k} at separation {spacing:g} "
+                              f"(the layout's capacity check should have refused it)")
+        chosen = np.vstack([chosen, cand[rng.integers(len(cand))]])
+    return chosen
+
+
+def _inside(outer: Rect, inner: Any, eps: float = 1e-9) -> bool:
+    return (inner.lo[0] >= outer.lo[0] - eps and inner.lo[1] >= outer.lo[1] - eps
+            and inner.hi[0] <= outer.hi[0] + eps and inner.hi[1] <= outer.hi[1] + eps)
+
+
 def validate(layout: Layout) -> None:
-    """Check a layout's geometry; raise :class:`LayoutError` naming the first bad field."""
-    if not layout.env:
-        raise LayoutError("env", "must be a non-empty string")
-    if layout.n_agents < 1:
-        raise LayoutError("n_agents", f"must be >= 1, got {layout.n_agents}")
-    if not layout.agent_radius > 0:
-        raise LayoutError("agent_radius", f"must be > 0, got {layout.agent_radius}")
+    """Prove what the env will do with ``layout``, or raise :class:`LayoutError` naming the
+    first bad field. Checks, in order: names and types, number ranges (``ENV_AGENTS``,
+    ``MAX_COORD``, radius, counts), which fields the env uses, rectangles inside ``bounds``, walls
+    not overlapping, the free-space grid's size (before allocating it), every spawn region and the
+    goal region wholly clear of walls (and doors) by the agent radius, fixed goals clear of walls,
+    room for every start point at ``min_separation`` (:func:`capacity_shortfall`, the guarantee of
+    the env's bounded sampler), and each agent's goal reachable from its spawn region (flood fill
+    over segments that keep the radius from every wall)."""
+    # --- names, types and ranges (cheap checks first: nothing below allocates by the spec)
+    if not isinstance(layout.env, str) or layout.env not in ENV_AGENTS:
+        raise LayoutError("env", f"must be one of {tuple(ENV_AGENTS)}, got {layout.env!r}")
+    if not isinstance(layout.name, str) or not NAME_RE.fullmatch(layout.name):
+        raise LayoutError("name", f"must be 1-80 characters of letters, digits and _ . + - starting with a "
+                          f"letter or digit (it becomes part of file names), got {layout.name!r}")
+    n = layout.n_agents
+    lo_n, hi_n = ENV_AGENTS[layout.env]
+    if isinstance(n, bool) or not isinstance(n, int):
+        raise LayoutError("n_agents", f"expected an integer, got {n!r}")
+    if not lo_n <= n <= hi_n:
+        span = f"exactly {lo_n}" if lo_n == hi_n else f"{lo_n} to {hi_n}"
+        raise LayoutError("n_agents", f"env {layout.env!r} takes {span} agents, got {n if abs(n) < 10**9 else f'{n:.3g}'}")
+    r = layout.agent_radius
+    if isinstance(r, bool) or not isinstance(r, (int, float)) or not (MIN_RADIUS <= r <= MAX_RADIUS):
+        raise LayoutError("agent_radius", f"must be a number in [{MIN_RADIUS}, {MAX_RADIUS}] m, got {r!r}")
     if layout.transition not in TRANSITIONS:
         raise LayoutError("transition", f"must be one of {TRANSITIONS}, got {layout.transition!r}")
-    named = [("bounds", layout.bounds)]
+    for key, limit in (("walls", MAX_WALLS), ("doors", MAX_DOORS), ("rooms", MAX_ROOMS)):
+        if len(getattr(layout, key)) > limit:
+            raise LayoutError(key, f"at most {limit} entries, got {len(getattr(layout, key))}")
+    named: list[tuple[str, Any]] = [("bounds", layout.bounds)]
     named += [(f"walls[{i}]", w) for i, w in enumerate(layout.walls)]
     named += [(f"doors[{i}]", d) for i, d in enumerate(layout.doors)]
-    named += [(f"rooms[{i}]", r) for i, r in enumerate(layout.rooms)]
+    named += [(f"rooms[{i}]", x) for i, x in enumerate(layout.rooms)]
     named += [(f"spawn[{i}]", s) for i, s in enumerate(layout.spawn)]
     if layout.goal_region is not None:
         named.append(("goal_region", layout.goal_region))
-    for where, r in named:
-        if not (r.hi[0] > r.lo[0] and r.hi[1] > r.lo[1]):
-            raise LayoutError(f"{where}.hi", f"degenerate rectangle: hi {r.hi} must exceed lo {r.lo} on both axes")
-    for i, a in enumerate(layout.walls):
-        for j in range(i):
-            if a.overlap_area(layout.walls[j]) > 1e-12:
-                raise LayoutError(f"walls[{i}]", f"overlaps walls[{j}] ({layout.walls[j].name or j})")
+    for where, rect in named:
+        for end in ("lo", "hi"):
+            for a, v in enumerate(getattr(rect, end)):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= MAX_COORD:
+                    raise LayoutError(f"{where}.{end}[{a}]", f"must be a number within +-{MAX_COORD:g} m, got {v!r}")
+        if not (rect.hi[0] > rect.lo[0] and rect.hi[1] > rect.lo[1]):
+            raise LayoutError(f"{where}.hi", f"degenerate rectangle: hi {rect.hi} must exceed lo {rect.lo} on both axes")
+        if where != "bounds" and not _inside(layout.bounds, rect):
+            raise LayoutError(where, f"rectangle {rect.lo}..{rect.hi} reaches outside bounds "
+                              f"{layout.bounds.lo}..{layout.bounds.hi}")
+    for i, g in enumerate(layout.goals):
+        if len(g) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= MAX_COORD
+                              for v in g):
+            raise LayoutError(f"goals[{i}]", f"must be a point [x, y] within +-{MAX_COORD:g} m, got {g!r}")
+        if not layout.bounds.contains(*g):
+            raise LayoutError(f"goals[{i}]", f"goal {tuple(g)} lies outside bounds")
+    seen: dict[str, str] = {}
+    for i, w in enumerate(layout.walls):
+        label = w.name or str(i)
+        if not isinstance(w.name, str) or not PART_RE.fullmatch(w.name or "x"):
+            raise LayoutError(f"walls[{i}].name", f"letters, digits, _ and - only (at most 40), got {w.name!r}")
+        if label in seen:
+            raise LayoutError(f"walls[{i}].name", f"{label!r} is already the name of {seen[label]} "
+                              f"(an unnamed wall is named by its index)")
+        seen[label] = f"walls[{i}]"
+    doors_seen: dict[str, int] = {}
     for i, d in enumerate(layout.doors):
+        if not isinstance(d.name, str) or not PART_RE.fullmatch(d.name):
+            raise LayoutError(f"doors[{i}].name", f"needs 1-40 letters, digits, _ or -, got {d.name!r}")
+        if d.name in doors_seen:
+            raise LayoutError(f"doors[{i}].name", f"{d.name!r} is already the name of doors[{doors_seen[d.name]}]")
+        doors_seen[d.name] = i
         if d.color not in DOOR_COLORS:
             raise LayoutError(f"doors[{i}].color", f"must be one of {DOOR_COLORS}, got {d.color!r}")
         if d.open_axis not in ("x", "y"):
             raise LayoutError(f"doors[{i}].open_axis", f"must be 'x' or 'y', got {d.open_axis!r}")
+        if not isinstance(d.initially_open, bool):
+            raise LayoutError(f"doors[{i}].initially_open", f"expected true or false, got {d.initially_open!r}")
+    # --- which fields the env uses: a field it would ignore is refused, not dropped silently
+    if layout.env == "two_door":
+        colors = sorted(d.color for d in layout.doors)
+        if colors != sorted(DOOR_COLORS):
+            raise LayoutError("doors", f"two_door needs exactly one red and one blue door, got {colors}")
+        if layout.goals or layout.goal_region is not None:
+            raise LayoutError("goals" if layout.goals else "goal_region", "two_door has no goals (the task is "
+                              "opening the doors in order): leave goals and goal_region out")
+    else:
+        if layout.doors:
+            raise LayoutError("doors", f"env {layout.env!r} has no doors (only two_door opens them)")
+        if layout.transition != "bounded":
+            raise LayoutError("transition", f"env {layout.env!r} only implements 'bounded' (wrap is two_door's)")
+        if layout.goals and layout.goal_region is not None:
+            raise LayoutError("goal_region", "give fixed goals or a goal_region, not both")
+        if not layout.goals and layout.goal_region is None:
+            raise LayoutError("goals", "give fixed goals or a goal_region")
+        if layout.env == "give_way" and not layout.goals:
+            raise LayoutError("goal_region", "give_way uses fixed goals (one per agent), not a goal_region")
     if layout.transition == "wrap" and not layout.rooms:
         raise LayoutError("rooms", "transition 'wrap' needs at least one room")
-    if len(layout.spawn) not in (1, layout.n_agents):
-        raise LayoutError("spawn", f"needs 1 shared region or one per agent ({layout.n_agents}), got {len(layout.spawn)}")
-    if layout.goals and len(layout.goals) != layout.n_agents:
-        raise LayoutError("goals", f"needs one goal per agent ({layout.n_agents}), got {len(layout.goals)}")
-    if not layout.goals and layout.goal_region is None and layout.env != "two_door":
-        raise LayoutError("goals", "give fixed goals or a goal_region")
-    r = layout.agent_radius
-    for i, s in enumerate(layout.spawn):
-        cx, cy = s.center
-        if not layout.bounds.contains(cx, cy):
-            raise LayoutError(f"spawn[{i}]", "centre lies outside bounds")
-        if layout.wall_clearance(cx, cy) < r - 1e-9:
-            raise LayoutError(f"spawn[{i}]", f"centre {s.center} lies inside a wall (clearance < radius {r})")
     if not layout.spawn:
         raise LayoutError("spawn", "needs at least one spawn region")
-    xs, ys, reach = layout.reachable_grid()
-    if not reach.any():
-        raise LayoutError("spawn", "no free cell inside any spawn region")
-    res = (xs[1] - xs[0]) if len(xs) > 1 else r
-    for i, (gx, gy) in enumerate(layout.goals):
-        if len(layout.spawn) > 1:  # agent i must reach its own goal from its own spawn region
-            _, _, reach = layout.reachable_grid(sources=(layout.spawn[i],))
-        ix, iy = int(np.argmin(abs(xs - gx))), int(np.argmin(abs(ys - gy)))
-        near = reach[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2]
-        if not layout.bounds.contains(gx, gy) or not near.any() or layout.wall_clearance(gx, gy) < r - res:
-            raise LayoutError(f"goals[{i}]", f"goal {(gx, gy)} is not reachable from the spawn regions")
+    if len(layout.spawn) not in (1, n):
+        raise LayoutError("spawn", f"needs 1 shared region or one per agent ({n}), got {len(layout.spawn)}")
+    if layout.goals and len(layout.goals) != n:
+        raise LayoutError("goals", f"needs one goal per agent ({n}), got {len(layout.goals)}")
+    # --- geometry
+    for i, a in enumerate(layout.walls):
+        for j in range(i):
+            if a.overlap_area(layout.walls[j]) > 1e-12:
+                raise LayoutError(f"walls[{i}]", f"overlaps walls[{j}] ({layout.walls[j].name or j})")
+    layout.grid_axes()                               # refuses an oversized grid before allocating it
+    tol = r - 1e-9
+    regions = [(f"spawn[{i}]", s) for i, s in enumerate(layout.spawn)]
+    if layout.goal_region is not None:
+        regions.append(("goal_region", layout.goal_region))
+    for where, region in regions:
+        if layout.clearance(region, doors=True) < tol:
+            raise LayoutError(where, f"region {region.lo}..{region.hi} is not clear of the walls by the agent "
+                              f"radius {r}: every point of it must be a free agent centre "
+                              f"(shrink it by the radius where it meets a wall)")
+    for i, g in enumerate(layout.goals):
+        if layout.wall_clearance(*g) < tol:
+            raise LayoutError(f"goals[{i}]", f"goal {tuple(g)} is not reachable: closer than the agent radius "
+                              f"{r} to a wall")
+    for i, room in enumerate(layout.rooms if layout.transition == "wrap" else ()):
+        for j, w in enumerate(layout.walls):          # a portal room must be free space
+            if room.overlap_area(w) > 1e-12:
+                raise LayoutError(f"rooms[{i}]", f"overlaps walls[{j}] ({w.name or j}): with transition "
+                                  f"'wrap' rooms are free space whose sides are portals")
+    d = min_separation(r)
+    boxes = spawn_boxes(layout)
+    k = capacity_shortfall(boxes, d)
+    if k is not None:
+        where = ("spawn" if len(layout.spawn) == 1 else f"spawn[{k}]") if k < n else "goal_region"
+        what = f"{n} agents" + (" and their goals" if len(boxes) > n else "")
+        raise LayoutError(where, f"no guaranteed room for {what} at separation {d:g} m (2 r + {SPAWN_GAP}): "
+                          f"start point {k} may find no place in {boxes[k].lo}..{boxes[k].hi}; enlarge the "
+                          f"region or use fewer agents")
+    xs, ys, free, labels = _components(layout, None)
+    spawn_of = [layout.spawn[i if len(layout.spawn) == n else 0] for i in range(n)]
+    cache: dict[Any, set[int]] = {}
+
+    def comps(region: Any) -> set[int]:
+        if region not in cache:
+            cache[region] = _source_labels(layout, xs, ys, free, labels, region)
+        return cache[region]
+
+    for i, s in enumerate(spawn_of):
+        if not comps(s):
+            raise LayoutError(f"spawn[{layout.spawn.index(s)}]", "no free cell of the grid reachable from this region")
+    if layout.env == "two_door":
+        return
+    for i in range(n):
+        target, where = ((_Box(layout.goals[i], layout.goals[i]), f"goals[{i}]") if layout.goals
+                         else (layout.goal_region, "goal_region"))
+        if not comps(spawn_of[i]) & comps(target):
+            raise LayoutError(where, f"agent {i}'s goal is not reachable from its spawn region "
+                              f"{spawn_of[i].lo}..{spawn_of[i].hi} (walls close every path of an agent of "
+                              f"radius {r})")
 
 
-__all__ = ["Layout", "LayoutError", "Rect", "Wall", "Door", "validate", "TRANSITIONS"]
+__all__ = ["Layout", "LayoutError", "Rect", "Wall", "Door", "validate", "TRANSITIONS", "ENV_AGENTS",
+           "min_separation", "spawn_boxes", "draw_separated", "capacity_shortfall", "rect_distance"]

@@ -27,9 +27,9 @@ def test_probe_covers_every_reachable_cell_equally(env, pinned, res):
     r = p["resolution"]
     assert r == (res if res is not None else 0.3)            # two_door: its 13 x 6 grid of 0.3 m cells
     # every reachable cell is probed, except the ones an agent or a closed door occupies
-    xs, ys, reach = lay.replace(spawn=tuple(type(s)(lo=(s.lo[0] - r / 2, s.lo[1] - r / 2),
-                                                    hi=(s.hi[0] + r / 2, s.hi[1] + r / 2))
-                                            for s in lay.spawn)).reachable_grid(r)
+    xs, ys, reach = lay.reachable_grid(r, sources=tuple(type(s)(lo=(s.lo[0] - r / 2, s.lo[1] - r / 2),
+                                                                 hi=(s.hi[0] + r / 2, s.hi[1] + r / 2))
+                                                         for s in lay.spawn))
     assert len(p["cells"]) + p["left_out_cells"] == int(reach.sum())
     iy, ix = np.nonzero(reach)
     near_pin = np.hypot(xs[ix] - p["pin_position"][0], ys[iy] - p["pin_position"][1]) < 2 * lay.agent_radius

@@ -257,9 +257,8 @@ def test_snapshot_restore_and_interventions():
 
 def test_layout_without_both_doors_is_rejected():
     lay = two_door()
-    one = lay.replace(doors=lay.doors[:1])
-    with pytest.raises(ValueError, match="doors"):
-        TwoDoor(one)
+    with pytest.raises(ValueError, match="doors"):   # refused by the layout validator already
+        TwoDoor(lay.replace(doors=lay.doors[:1]))
 
 
 def test_adapters_accept_two_door():
