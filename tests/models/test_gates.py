@@ -42,3 +42,25 @@ def test_binary_requirement_and_gate_kind() -> None:
         prepare_mask(np.array([1.0, 0.3, 0.0]), 3, 2, "input", require_binary=True)
     with pytest.raises(MaskError, match="gate"):
         prepare_mask(None, 3, 2, "block")
+
+
+def test_hard_gates_round_at_one_half_and_keep_only_predicted_outputs() -> None:
+    m = np.array([[0.2, 0.9, 1.0], [0.005, 0.005, 1.0], [0.5, 0.1, 0.0]])
+    np.testing.assert_array_equal(prepare_mask(m, 3, 3, "input_hard", outputs=np.array([0, 1])), [1, 0, 1])
+    np.testing.assert_array_equal(prepare_mask(m, 3, 3, "matrix_hard", outputs=np.array([0, 1])),
+                                  [[0, 1], [0, 0], [1, 0]])
+    np.testing.assert_allclose(prepare_mask(m, 3, 3, "input", outputs=np.array([0, 1])), [0.9, 0.005, 0.5])
+
+
+def test_lagged_mask_objects_are_aligned_by_name() -> None:
+    from icwm_mj.models.gates import align_mask
+
+    class Lagged:  # the attributes a discovery LaggedMask has
+        inputs = ("u", "x", "y")
+        outputs = ("y", "x")
+        soft = np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+
+    out = align_mask(Lagged(), ("x", "y", "u"), ("x", "y", "rel.dx"))
+    np.testing.assert_allclose(out, [[0.4, 0.3, 0.0], [0.6, 0.5, 0.0], [0.2, 0.1, 0.0]])
+    with pytest.raises(MaskError, match="lacks"):
+        align_mask(Lagged(), ("x", "z"), ("x",))
