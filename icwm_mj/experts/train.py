@@ -1,14 +1,34 @@
-"""MAPPO training with torchrl on the batched MuJoCo envs, resumable, with a CSV log and a PNG curve.
+"""MAPPO training on the batched MuJoCo envs (torchrl networks, a tensor-only loop), resumable,
+with a CSV log and a PNG curve.
 
-``python -m icwm_mj.experts.train --env ENV [--agents N] [--obs MODE] [--frames F] [--out DIR] [--seed S]``
+``python -m icwm_mj.experts.train --env ENV [--agents N] [--obs MODE] [--frames F] [--out DIR] [--seed S]
+[--bc-rounds K] [--critic-warmup I] ...``
 
-Per iteration: a ``torchrl.collectors.Collector`` gathers ``worlds x rollout_steps`` frames from
-B batched worlds (stochastic TanhNormal actions), GAE(gamma, lambda) on the centralised critic,
-then ``epochs`` passes of ClipPPO over shuffled minibatches (Adam, lr 5e-4, grad-norm clip).
-Every ``eval_every`` iterations pi_exp (tanh(loc)) is scored on ``eval_episodes`` seeded episodes
-(selection seeds); the best policy so far (success rate, then mean return) is kept as
-``policy.pt``. At the end the kept policy is scored on 100 held-out seeded episodes, and the
-manifest records that score and whether it meets the issue's bar.
+The loop (:class:`Learner`) drives :class:`~icwm_mj.envs.core.Sim` directly: per step one numpy
+``Sim.step`` for all B worlds, one actor forward (torchrl ``MultiAgentMLP``) and the sample
+(:class:`~icwm_mj.experts.mappo.ActionHead`) written into preallocated (T, B, ...) arrays; no
+TensorDict, collector or per-world Python on the step path. After ``rollout_steps`` steps the
+centralised critic values every observation and next observation in two batched forwards, GAE
+(gamma, lambda) runs over the T axis, and ``epochs`` passes of clipped PPO (the objective of
+torchrl's ``ClipPPOLoss``: per-agent ratio, smooth-L1 critic loss times ``value_coeff``, entropy
+bonus, no advantage normalisation) go over shuffled minibatches (one Adam on actor and critic,
+grad-norm clip). Episodes carry over between iterations; a world that ends is reset on its own.
+``benchmarks/mappo.py`` times this loop against torchrl's multi-agent MAPPO reference logic.
+
+Every ``eval_every`` iterations pi_exp is scored on ``eval_episodes`` seeded episodes (selection
+seeds); the best policy so far (success rate, then mean return) is kept as ``policy.pt``. At the
+end the kept policy is scored on 100 held-out seeded episodes, and the manifest records that
+score and whether it meets the issue's bar.
+
+Warm start (``--bc-rounds K``, optional): behaviour cloning from the scripted expert, DAgger style.
+Round 0 rolls the scripted expert out, rounds 1..K-1 the current actor's pi_exp, each with a
+uniform random action in 30 % of the (world, step) pairs (the sigma-mixture's perturbation, so the
+data covers recoveries); every visited observation is labelled with the scripted action, and after
+each round the actor is fitted to all data so far (:meth:`Learner.bc_fit`: squared error of pi_exp,
+Bernoulli log-loss, and the scale from the remaining spread).
+``--critic-warmup I`` then trains only the critic for the first I PPO iterations so that PPO
+starts from a value function of the cloned policy. Frames spent in BC count in ``frames``
+(and separately in ``bc_frames``).
 
 Files in ``--out`` (default ``assets/experts/<tag>``): ``policy.pt``, ``manifest.json``,
 ``train_state.pt`` (actor, critic, optimiser, counters, log; resuming continues from it up to
@@ -42,12 +62,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from torch import nn
 
 from icwm_mj.envs import make
 from icwm_mj.experts import checkpoint_dir, checkpoint_tag
-from icwm_mj.experts.mappo import (PAPER, Dims, MappoConfig, MappoExpert, build_actor, build_critic,
-                                   policy_bytes)
+from icwm_mj.experts.mappo import (BINARY_ACTIONS, PAPER, ActionHead, Dims, MappoConfig, MappoExpert, StackedMLP,
+                                   actor_mlp, build_actor, build_critic, policy_bytes)
 from icwm_mj.experts.score import evaluate_expert
 from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write_manifest
 
@@ -55,7 +75,9 @@ BARS: dict[str, float] = {"navigation": 0.95, "give_way": 0.90, "two_door": 0.90
 SELECT_SEED = 10_000       # seeds of the periodic selection evaluations
 FINAL_SEED = 1_000_000     # seeds of the held-out 100-episode evaluation in the manifest
 FINAL_EPISODES = 100
-CSV_FIELDS = ("iteration", "frames", "seconds", "train_return", "train_episodes", "loss_objective",
+BC_RANDOM = 0.3            # share of (world, step) pairs with a uniform random action in BC round 0
+BC_CLIP = 0.995            # scripted actions are clipped to +-BC_CLIP before atanh (TanhNormal support)
+CSV_FIELDS = ("iteration", "phase", "frames", "seconds", "train_return", "train_episodes", "loss_objective",
               "loss_critic", "loss_entropy", "eval_success", "eval_return", "eval_length")
 
 
@@ -88,56 +110,204 @@ SHAPING = {"doors": (_two_door_potential, True), "bay": (_give_way_potential, Fa
 DEFAULT_SHAPING = {"navigation": "none", "give_way": "bay", "two_door": "doors"}
 
 
-def _training_env(env: str, n_agents: int | None, obs: str, batch: int, seed: int, gamma: float,
-                  shaping: str = "none"):
-    """The torchrl env used for training: records episode returns of the env's own reward
-    (mean over agents) and adds the potential-based shaping ``SHAPING[shaping]`` unless "none"."""
-    if shaping != "none" and shaping not in SHAPING:
-        raise ValueError(f"shaping {shaping!r}: known {', '.join(['none', *SHAPING])}")
-    potential, discounted = SHAPING[shaping] if shaping != "none" else (None, False)
-    g = gamma if discounted else 1.0
-    from icwm_mj.envs.torchrl import SimTorchRLEnv
+class ShapedWorlds:
+    """B worlds of ``sim`` as the trainer sees them: observations, the training reward (the env's
+    own plus the potential-based shaping ``SHAPING[shaping]``), per-world resets of ended
+    episodes, and the returns (env's own reward, mean over agents) of finished episodes."""
 
-    class TrainingEnv(SimTorchRLEnv):
-        def __init__(self, sim):
-            super().__init__(sim)
-            self.potential = potential
-            self.phi = self.potential(sim) if self.potential else None
-            self.running = np.zeros(sim.B)
-            self.finished: list[float] = []
+    def __init__(self, sim, shaping: str = "none", gamma: float = 0.99):
+        if shaping != "none" and shaping not in SHAPING:
+            raise ValueError(f"shaping {shaping!r}: known {', '.join(['none', *SHAPING])}")
+        self.sim = sim
+        self.potential, discounted = SHAPING[shaping] if shaping != "none" else (None, False)
+        self.g = gamma if discounted else 1.0
+        self.obs = sim.observations(sim.state()).astype(np.float32)
+        self.phi = self.potential(sim) if self.potential else None
+        self.running = np.zeros(sim.B)
+        self.finished: list[float] = []
 
-        def _reset(self, tensordict=None, **kwargs):
-            out = super()._reset(tensordict, **kwargs)
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step all worlds; returns (next_obs (B, n, d) before any reset, training reward (B, n),
+        terminated (B,), done (B,)). ``self.obs`` becomes the next policy input (reset worlds:
+        their first observation)."""
+        sim = self.sim
+        r = sim.step(actions)
+        reward = r.reward
+        self.running += reward.mean(axis=1)
+        if self.potential is not None:
+            phi = self.potential(sim)
+            reward = reward + (self.g * phi - self.phi)[:, None]
+            self.phi = phi
+        next_obs = r.obs.astype(np.float32)
+        done = r.terminated | r.truncated
+        self.obs = next_obs
+        if done.any():
+            ids = np.nonzero(done)[0]
+            self.finished += self.running[ids].tolist()
+            self.running[ids] = 0.0
+            first = sim.observations(sim.reset(ids)).astype(np.float32)
+            self.obs = next_obs.copy()
+            self.obs[ids] = first[ids]
             if self.potential is not None:
-                self.phi = self.potential(self.sim)
-            return out
+                self.phi[ids] = self.potential(sim)[ids]
+        return next_obs, reward, np.asarray(r.terminated, bool), done
 
-        def _step(self, tensordict):
-            out = super()._step(tensordict)
-            reward = out["agents"]["reward"]
-            self.running += reward.mean(dim=(1, 2)).numpy()
-            done = out["done"].squeeze(-1).numpy()
-            self.finished += self.running[done].tolist()
-            self.running[done] = 0.0
-            if self.potential is not None:
-                phi = self.potential(self.sim)
-                shaped = torch.as_tensor(g * phi - self.phi, dtype=torch.float32)
-                out["agents"]["reward"] = reward + shaped[:, None, None]
-                self.phi = phi
-            return out
-
-        def pop_returns(self) -> list[float]:
-            out, self.finished = self.finished, []
-            return out
-
-    return TrainingEnv(make(env, n_agents=n_agents, obs=obs, batch=batch, seed=seed))
+    def pop_returns(self) -> list[float]:
+        out, self.finished = self.finished, []
+        return out
 
 
-def _expand_done(td) -> None:
-    """Shared (B, T, 1) done/terminated -> per-agent (B, T, n, 1), as GAE needs (stack.md §3)."""
-    shape = td.get_item_shape(("next", "agents", "reward"))
-    for k in ("done", "terminated"):
-        td.set(("next", "agents", k), td.get(("next", k)).unsqueeze(-1).expand(shape))
+def _gae(reward, value, next_value, terminated, done, gamma: float, lmbda: float):
+    """GAE over the leading T axis: reward/value/next_value (T, B, n), terminated/done (T, B)."""
+    nonterm = (~terminated).float()[..., None]
+    cont = (~done).float()[..., None]
+    delta = reward + gamma * next_value * nonterm - value
+    adv = torch.empty_like(delta)
+    last = torch.zeros_like(delta[0])
+    for t in range(delta.shape[0] - 1, -1, -1):
+        last = delta[t] + gamma * lmbda * cont[t] * last
+        adv[t] = last
+    return adv, adv + value
+
+
+class Learner:
+    """Actor, critic, optimiser and the rollout/update steps of MAPPO on one :class:`ShapedWorlds`."""
+
+    def __init__(self, cfg: MappoConfig, dims: Dims, worlds: ShapedWorlds, seed: int = 0):
+        self.cfg, self.dims, self.worlds = cfg, dims, worlds
+        self.actor, self.critic = build_actor(cfg, dims), build_critic(cfg, dims)
+        # the torchrl MultiAgentMLPs hold the parameters; StackedMLP evaluates them (same function)
+        self.mlp, self.vnet = StackedMLP(actor_mlp(self.actor)), StackedMLP(self.critic.module)
+        self.head = ActionHead(dims)
+        self.params = list(actor_mlp(self.actor).parameters()) + list(self.critic.module.parameters())
+        self.optim = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
+        self.gen = torch.Generator().manual_seed(seed)
+        T, B, n, d = cfg.rollout_steps, worlds.sim.B, dims.n_agents, dims.obs_dim
+        c, k = len(dims.continuous), len(dims.binary)
+        self.buf = {"obs": np.empty((T, B, n, d), np.float32), "next_obs": np.empty((T, B, n, d), np.float32),
+                    "pre": np.empty((T, B, n, c), np.float32), "bits": np.empty((T, B, n, k), np.float32),
+                    "logp": np.empty((T, B, n), np.float32), "reward": np.empty((T, B, n), np.float32),
+                    "terminated": np.empty((T, B), bool), "done": np.empty((T, B), bool)}
+
+    def collect(self) -> dict[str, torch.Tensor]:
+        """``rollout_steps`` steps of all worlds with stochastic actions; returns (T, B, ...) tensors."""
+        buf, w = self.buf, self.worlds
+        with torch.no_grad():
+            for t in range(self.cfg.rollout_steps):
+                obs = w.obs
+                pre, bits, act, logp = self.head.sample(self.mlp(torch.from_numpy(obs)), self.gen)
+                buf["obs"][t] = obs
+                buf["pre"][t], buf["bits"][t], buf["logp"][t] = pre.numpy(), bits.numpy(), logp.numpy()
+                next_obs, reward, term, done = w.step(act.numpy().astype(np.float64))
+                buf["next_obs"][t], buf["reward"][t] = next_obs, reward
+                buf["terminated"][t], buf["done"][t] = term, done
+        return {k: torch.from_numpy(v) for k, v in buf.items()}
+
+    def advantages(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        T, B, n, d = batch["obs"].shape
+        with torch.no_grad():
+            v = self.vnet(batch["obs"].view(T * B, n, d)).view(T, B, n)
+            v_next = self.vnet(batch["next_obs"].view(T * B, n, d)).view(T, B, n)
+        adv, ret = _gae(batch["reward"], v, v_next, batch["terminated"], batch["done"], self.cfg.gamma,
+                        self.cfg.lmbda)
+        N = T * B
+        return {"obs": batch["obs"].view(N, n, d), "pre": batch["pre"].reshape(N, n, -1),
+                "bits": batch["bits"].reshape(N, n, -1), "logp": batch["logp"].view(N, n),
+                "adv": adv.view(N, n), "ret": ret.view(N, n)}
+
+    def losses(self, mb: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(objective, critic, entropy) terms of ClipPPOLoss for one minibatch."""
+        cfg = self.cfg
+        out = self.mlp(mb["obs"])
+        ratio = (self.head.log_prob(out, mb["pre"], mb["bits"]) - mb["logp"]).exp()
+        adv = mb["adv"]
+        objective = -torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon) * adv).mean()
+        entropy = -cfg.entropy_coeff * self.head.entropy(out, self.gen).mean()
+        value = self.vnet(mb["obs"]).squeeze(-1)
+        critic = cfg.value_coeff * nn.functional.smooth_l1_loss(value, mb["ret"])
+        return objective, critic, entropy
+
+    def update(self, data: dict[str, torch.Tensor], critic_only: bool = False) -> np.ndarray:
+        """``epochs`` passes of minibatch PPO; returns the mean (objective, critic, entropy)."""
+        cfg = self.cfg
+        N = data["obs"].shape[0]
+        terms = torch.zeros(3)
+        steps = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(N, generator=self.gen)
+            for i in range(N // cfg.minibatch):
+                idx = perm[i * cfg.minibatch:(i + 1) * cfg.minibatch]
+                mb = {k: v[idx] for k, v in data.items()}
+                obj, crit, ent = self.losses(mb)
+                total = crit if critic_only else obj + crit + ent
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm, foreach=True)
+                self.optim.step()
+                terms += torch.stack([obj.detach(), crit.detach(), ent.detach()])
+                steps += 1
+        return (terms / max(steps, 1)).numpy()
+
+    def iterate(self, critic_only: bool = False) -> np.ndarray:
+        return self.update(self.advantages(self.collect()), critic_only)
+
+    # ------------------------------------------------------------------ behaviour cloning
+    def bc_round(self, expert, data: list, use_actor: bool, steps: int) -> int:
+        """Roll ``steps`` steps (the scripted expert, or with ``use_actor`` the actor's pi_exp, with a
+        uniform random action in ``BC_RANDOM`` of the worlds each step), label every observation
+        with the scripted action, append to ``data``; returns the frames used."""
+        w, sim = self.worlds, self.worlds.sim
+        rng = np.random.default_rng(int(torch.randint(0, 2**31 - 1, (1,), generator=self.gen)))
+        for _ in range(steps):
+            obs = w.obs
+            label = expert.act(obs, sim)
+            if use_actor:
+                with torch.no_grad():
+                    act = self.head.mode(self.mlp(torch.from_numpy(obs))).numpy().astype(np.float64)
+            else:
+                act = label.copy()
+            rand = rng.random(sim.B) < BC_RANDOM
+            act[rand] = rng.uniform(-1.0, 1.0, act[rand].shape)
+            data.append((obs.copy(), label.astype(np.float32)))
+            w.step(act)
+        w.pop_returns()
+        return steps * sim.B
+
+    def bc_fit(self, data: list, epochs: int) -> float:
+        """Fit the actor to the labelled data; returns the final mean loss. The loss is the squared
+        error of pi_exp's continuous part (tanh(loc)) to the scripted action, the Bernoulli
+        log-loss of the binary dims, and the Gaussian log-loss of atanh(scripted action) under
+        (loc detached, scale), which sets the scale to the remaining spread (PPO's exploration
+        noise at the start). A log-likelihood fit of loc itself chases saturated (+-1) targets
+        (atanh -> inf) and fits the unsaturated ones worse (give_way: 0/32 vs 32/32 successes)."""
+        obs = torch.from_numpy(np.concatenate([o for o, _ in data]))
+        lab = torch.from_numpy(np.concatenate([a for _, a in data]))
+        cont, binary = list(self.dims.continuous), list(self.dims.binary)
+        y = lab[..., cont]
+        pre = torch.atanh(y.clamp(-BC_CLIP, BC_CLIP))
+        bits = (lab[..., binary] > 0).float()
+        opt = torch.optim.Adam(self.mlp.parameters(), lr=self.cfg.lr * 4, fused=True)
+        N, mbs = obs.shape[0], max(self.cfg.minibatch, 1024)
+        last = float("nan")
+        for _ in range(epochs):
+            perm = torch.randperm(N, generator=self.gen)
+            tot, cnt = 0.0, 0
+            for i in range(0, N - mbs + 1, mbs):
+                idx = perm[i:i + mbs]
+                loc, scale, logits = self.head.params(self.mlp(obs[idx]))
+                loss = (torch.tanh(loc) - y[idx]).square().sum(-1).mean()
+                z = (pre[idx] - loc.detach()) / scale
+                loss = loss + 0.1 * (0.5 * z * z + scale.log()).sum(-1).mean()
+                if binary:
+                    loss = loss + nn.functional.binary_cross_entropy_with_logits(
+                        logits, bits[idx], reduction="none").sum(-1).mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(self.mlp.parameters(), self.cfg.max_grad_norm, foreach=True)
+                opt.step()
+                tot, cnt = tot + float(loss.detach()), cnt + 1
+            last = tot / max(cnt, 1)
+        return last
 
 
 def _plot(rows: list[dict], path: Path, title: str) -> None:
@@ -152,6 +322,10 @@ def _plot(rows: list[dict], path: Path, title: str) -> None:
     ax[0].set(xlabel="frames", ylabel="episode return (mean over agents)", title=title)
     ax[0].legend()
     ax[1].plot([r["frames"] for r in ev], [r["eval_success"] for r in ev], "o-")
+    bc = [r["frames"] for r in rows if r.get("phase") == "bc"]
+    if bc:
+        for a in ax:
+            a.axvspan(0, max(bc), color="0.9", zorder=0, label="BC warm start")
     ax[1].set(xlabel="frames", ylabel="eval success rate", ylim=(-0.02, 1.02), title="success (pi_exp)")
     fig.tight_layout()
     buf = io.BytesIO()
@@ -162,21 +336,20 @@ def _plot(rows: list[dict], path: Path, title: str) -> None:
 
 def _write_csv(rows: list[dict], path: Path) -> None:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS)
+    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, extrasaction="ignore")
     w.writeheader()
-    w.writerows(rows)
+    w.writerows([{"phase": "ppo", **r} for r in rows])
     atomic_write_text(path, buf.getvalue())
+
+
+def env_dims(env: str, sim) -> Dims:
+    return Dims(sim.n_agents, sim.obs_dim, sim.action_dim, BINARY_ACTIONS.get(env, ()))
 
 
 def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: int = 2_000_000,
           out: Path | None = None, seed: int = 0, cfg: MappoConfig | None = None,
           final_episodes: int = FINAL_EPISODES, command: str = "", progress: bool = True) -> dict:
     """Train (or resume) MAPPO until ``frames`` frames in total; returns the manifest it wrote."""
-    from torchrl.collectors import Collector
-    from torchrl.data import LazyTensorStorage, ReplayBuffer
-    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-    from torchrl.objectives import ClipPPOLoss, ValueEstimators
-
     torch.set_num_threads(1)
     if env not in PAPER:
         raise ValueError(f"env {env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
@@ -187,106 +360,105 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     state_path = out / "train_state.pt"
     resume = torch.load(state_path, map_location="cpu", weights_only=False) if state_path.exists() else None
     if resume is not None:
-        cfg = MappoConfig(**resume["config"])
         if resume["env"] != [env, n_agents, obs]:
             raise ValueError(f"{state_path}: was trained for {resume['env']}, not {[env, n_agents, obs]}")
-    torch.manual_seed(seed if resume is None else seed + resume["iteration"])
-
+        cfg = MappoConfig(**resume["config"])
     iteration = 0 if resume is None else resume["iteration"]
     done_frames = 0 if resume is None else resume["frames"]
-    base = _training_env(env, n_agents, obs, cfg.worlds, seed + 7919 * iteration, cfg.gamma,
-                         DEFAULT_SHAPING[env] if cfg.shaping == "default" else cfg.shaping)
-    sim = base.sim
-    dims = Dims(sim.n_agents, sim.obs_dim, sim.action_dim)
-    actor, critic = build_actor(cfg, dims), build_critic(cfg, dims)
-    loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=cfg.clip_epsilon,
-                       entropy_coeff=cfg.entropy_coeff, critic_coeff=cfg.value_coeff, normalize_advantage=False)
-    loss.set_keys(reward=("agents", "reward"), action=("agents", "action"), value=("agents", "state_value"),
-                  done=("agents", "done"), terminated=("agents", "terminated"))
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=cfg.gamma, lmbda=cfg.lmbda)
-    optim = torch.optim.Adam(loss.parameters(), lr=cfg.lr)
+    bc_frames = 0 if resume is None else resume.get("bc_frames", 0)
+    torch.manual_seed(seed + iteration)
+    shaping = DEFAULT_SHAPING[env] if cfg.shaping == "default" else cfg.shaping
+    sim = make(env, n_agents=n_agents, obs=obs, batch=cfg.worlds, seed=seed + 7919 * iteration + 13 * done_frames)
+    worlds = ShapedWorlds(sim, shaping, cfg.gamma)
+    dims = env_dims(env, sim)
+    lrn = Learner(cfg, dims, worlds, seed=seed + 104729 * iteration)
     rows: list[dict] = []
     commands = [command]
     best: tuple[float, float] | None = None
     elapsed = 0.0
     if resume is not None:
-        actor.load_state_dict(resume["actor"])
-        critic.load_state_dict(resume["critic"])
-        optim.load_state_dict(resume["optim"])
+        lrn.actor.load_state_dict(resume["actor"])
+        lrn.critic.load_state_dict(resume["critic"])
+        try:
+            lrn.optim.load_state_dict(resume["optim"])
+        except (ValueError, KeyError):   # a state from the earlier ClipPPOLoss trainer: fresh Adam moments
+            pass
         rows, elapsed = resume["rows"], resume["seconds"]
         commands = resume.get("commands", ["(not recorded)"]) + commands
         best = tuple(resume["best"]) if resume["best"] is not None else None
-
-    per_batch = cfg.worlds * cfg.rollout_steps
-    remaining = max(0, frames - done_frames)
-    buffer = ReplayBuffer(storage=LazyTensorStorage(per_batch), sampler=SamplerWithoutReplacement(),
-                          batch_size=cfg.minibatch)
-    bar = tqdm(total=frames, initial=done_frames, unit="fr", disable=not progress, desc=tag, dynamic_ncols=True)
     t0 = time.time() - elapsed
+
+    def log(msg: str) -> None:
+        if progress:
+            print(f"[{tag} {time.time() - t0:7.1f}s] {msg}", flush=True)
 
     def save_state() -> None:
         blob = {"config": asdict(cfg), "env": [env, n_agents, obs], "iteration": iteration, "frames": done_frames,
-                "actor": actor.state_dict(), "critic": critic.state_dict(), "optim": optim.state_dict(),
-                "rows": rows, "best": best, "seconds": time.time() - t0, "commands": commands}
+                "bc_frames": bc_frames, "actor": lrn.actor.state_dict(), "critic": lrn.critic.state_dict(),
+                "optim": lrn.optim.state_dict(), "rows": rows, "best": best, "seconds": time.time() - t0,
+                "commands": commands}
         buf = io.BytesIO()
         torch.save(blob, buf)
         atomic_write_bytes(state_path, buf.getvalue())
         _write_csv(rows, out / "log.csv")
         _plot(rows, out / "reward.png", tag)
 
-    if remaining >= per_batch:
-        collector = Collector(base, actor, frames_per_batch=per_batch, total_frames=remaining // per_batch * per_batch,
-                              device="cpu", storing_device="cpu", auto_register_policy_transforms=False)
-        for td in collector:
-            _expand_done(td)
-            with torch.no_grad():
-                loss.value_estimator(td, params=loss.critic_network_params,
-                                     target_params=loss.target_critic_network_params)
-            buffer.extend(td.reshape(-1))
-            terms = []
-            for _ in range(cfg.epochs):
-                for _ in range(per_batch // cfg.minibatch):
-                    ld = loss(buffer.sample())
-                    total = ld["loss_objective"] + ld["loss_critic"] + ld["loss_entropy"]
-                    optim.zero_grad()
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_(loss.parameters(), cfg.max_grad_norm)
-                    optim.step()
-                    terms.append([float(ld[k].detach()) for k in ("loss_objective", "loss_critic", "loss_entropy")])
-            collector.update_policy_weights_()
-            iteration += 1
-            done_frames += per_batch
-            rets = base.pop_returns()
-            m = np.mean(terms, axis=0)
-            row = {"iteration": iteration, "frames": done_frames, "seconds": round(time.time() - t0, 2),
-                   "train_return": round(float(np.mean(rets)), 5) if rets else "", "train_episodes": len(rets),
-                   "loss_objective": round(m[0], 6), "loss_critic": round(m[1], 6), "loss_entropy": round(m[2], 6),
-                   "eval_success": "", "eval_return": "", "eval_length": ""}
-            last = done_frames + per_batch > frames
-            if iteration % cfg.eval_every == 0 or last:
-                s = evaluate_expert(MappoExpert(env, cfg, dims, actor, tag, "training"), env, n_agents=n_agents,
-                                    obs=obs, episodes=cfg.eval_episodes, seed=SELECT_SEED)
-                row.update(eval_success=s.success_rate, eval_return=round(s.mean_return, 5),
-                           eval_length=s.mean_length)
-                key = (s.success_rate, s.mean_return)
-                if best is None or key > best:
-                    best = key
-                    atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, actor))
+    def evaluate(row: dict) -> None:
+        nonlocal best
+        s = evaluate_expert(MappoExpert(env, cfg, dims, lrn.actor, tag, "training"), env, n_agents=n_agents,
+                            obs=obs, episodes=cfg.eval_episodes, seed=SELECT_SEED)
+        row.update(eval_success=s.success_rate, eval_return=round(s.mean_return, 5), eval_length=s.mean_length)
+        key = (s.success_rate, s.mean_return)
+        if best is None or key > best:
+            best = key
+            atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, lrn.actor))
+
+    if resume is None and cfg.bc_rounds > 0:
+        from icwm_mj.experts.scripted import SCRIPTED
+        expert, data = SCRIPTED[env](), []
+        for k in range(cfg.bc_rounds):
+            n = lrn.bc_round(expert, data, use_actor=k > 0, steps=cfg.bc_steps)
+            done_frames += n
+            bc_frames += n
+            nll = lrn.bc_fit(data, cfg.bc_epochs)
+            row = {"iteration": 0, "phase": "bc", "frames": done_frames, "seconds": round(time.time() - t0, 2),
+                   "train_return": "", "train_episodes": 0, "loss_objective": round(nll, 6), "loss_critic": "",
+                   "loss_entropy": "", "eval_success": "", "eval_return": "", "eval_length": ""}
+            evaluate(row)
             rows.append(row)
-            bar.update(per_batch)
-            bar.set_postfix(ret=row["train_return"], succ=row["eval_success"] if row["eval_success"] != "" else "-")
-            if iteration % cfg.eval_every == 0 or last:
-                save_state()
-        collector.shutdown()
-    bar.close()
+            log(f"BC round {k}: {len(data) * sim.B} samples, nll {nll:.3f}, eval success {row['eval_success']}")
+        worlds.pop_returns()
+        save_state()
+
+    per_batch = cfg.worlds * cfg.rollout_steps
+    while done_frames + per_batch <= frames:
+        terms = lrn.iterate(critic_only=iteration < cfg.critic_warmup)
+        iteration += 1
+        done_frames += per_batch
+        rets = worlds.pop_returns()
+        row = {"iteration": iteration, "phase": "critic" if iteration <= cfg.critic_warmup else "ppo",
+               "frames": done_frames, "seconds": round(time.time() - t0, 2),
+               "train_return": round(float(np.mean(rets)), 5) if rets else "", "train_episodes": len(rets),
+               "loss_objective": round(float(terms[0]), 6), "loss_critic": round(float(terms[1]), 6),
+               "loss_entropy": round(float(terms[2]), 6), "eval_success": "", "eval_return": "", "eval_length": ""}
+        last = done_frames + per_batch > frames
+        if iteration % cfg.eval_every == 0 or last:
+            evaluate(row)
+            log(f"it {iteration} frames {done_frames} train_return {row['train_return']} "
+                f"eval success {row['eval_success']} return {row['eval_return']}")
+        rows.append(row)
+        if iteration % cfg.eval_every == 0 or last:
+            save_state()
     save_state()
     if not (out / "policy.pt").exists():
-        atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, actor))
+        atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, lrn.actor))
     digest = sha256_file(out / "policy.pt")
     manifest = {"env": env, "n_agents": sim.n_agents, "obs": obs, "tag": tag, "kind": "mappo",
-                "layout_hash": sim.layout.hash, "frames": done_frames, "iterations": iteration, "seed": seed,
-                "config": asdict(cfg), "policy_sha256": digest,
-                "deterministic_action": "tanh(loc) of the TanhNormal (torchrl DETERMINISTIC sample)",
+                "layout_hash": sim.layout.hash, "frames": done_frames, "bc_frames": bc_frames,
+                "iterations": iteration, "seed": seed, "config": asdict(cfg), "policy_sha256": digest,
+                "action_head": {"continuous": list(dims.continuous), "binary": list(dims.binary)},
+                "deterministic_action": "tanh(loc) of the TanhNormal (torchrl DETERMINISTIC sample); "
+                                        "binary dims: +1 where the Bernoulli logit > 0, else -1",
                 "selection": {"best_success": best[0] if best else None, "best_return": best[1] if best else None,
                               "episodes": cfg.eval_episodes, "seed": SELECT_SEED},
                 "training_seconds": round(time.time() - t0, 1), "command": command,
@@ -317,13 +489,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-episodes", type=int, default=None)
     p.add_argument("--final-episodes", type=int, default=FINAL_EPISODES)
     p.add_argument("--shaping", default=None, help="training shaping: default (the env's), none, doors, bay")
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--bc-rounds", type=int, default=None, help="BC warm-start rounds from the scripted expert")
+    p.add_argument("--bc-steps", type=int, default=None)
+    p.add_argument("--bc-epochs", type=int, default=None)
+    p.add_argument("--critic-warmup", type=int, default=None, help="PPO iterations that train only the critic")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     if a.env not in PAPER:
         p.error(f"env {a.env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
     over = {k: v for k, v in dict(worlds=a.worlds, rollout_steps=a.rollout_steps, epochs=a.epochs,
-                                  minibatch=a.minibatch, eval_every=a.eval_every,
-                                  eval_episodes=a.eval_episodes, shaping=a.shaping).items() if v is not None}
+                                  minibatch=a.minibatch, eval_every=a.eval_every, lr=a.lr,
+                                  eval_episodes=a.eval_episodes, shaping=a.shaping, bc_rounds=a.bc_rounds,
+                                  bc_steps=a.bc_steps, bc_epochs=a.bc_epochs,
+                                  critic_warmup=a.critic_warmup).items() if v is not None}
     cfg = replace(PAPER[a.env], **over)
     if cfg.worlds * cfg.rollout_steps % cfg.minibatch:
         p.error(f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = {cfg.worlds * cfg.rollout_steps}")
