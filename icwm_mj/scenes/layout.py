@@ -32,7 +32,7 @@ TRANSITIONS = ("bounded", "wrap")
 DOOR_COLORS = ("red", "blue")
 
 # The spec language's limits (README "Layout specs"); ``icwm_mj.envs.make`` uses the same ones.
-ENV_AGENTS: dict[str, tuple[int, int]] = {"navigation": (1, 16), "give_way": (2, 2), "two_door": (2, 2)}
+ENV_AGENTS: dict[str, tuple[int, int]] = {"navigation": (2, 16), "give_way": (2, 2), "two_door": (2, 2)}
 MAX_COORD = 1000.0           # |x|, |y| of every corner and goal (m)
 MIN_RADIUS, MAX_RADIUS = 1e-3, 10.0
 MAX_WALLS, MAX_DOORS, MAX_ROOMS = 256, 8, 64

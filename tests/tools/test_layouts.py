@@ -53,3 +53,55 @@ def test_gallery_writes_every_default_and_shift(tmp_path, capsys):
     assert main(["--gallery", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.glob("*.png"))
     assert len(names) == 3 + 7 and "two_door_anti_causal.png" in names and "give_way_easy.png" in names
+
+
+def _spec_file(tmp_path, **changes):
+    import tomli_w
+
+    from icwm_mj.scenes.defaults import navigation
+    d = navigation(2).to_dict()
+    d.update(changes)
+    path = tmp_path / "spec.toml"
+    path.write_text(tomli_w.dumps(d))
+    return path
+
+
+def test_a_name_cannot_write_outside_out(tmp_path, capsys):
+    spec = _spec_file(tmp_path, name="../escape")
+    assert main(["--spec", str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "'name'" in err and len(err.strip().splitlines()) == 1
+    assert not list(tmp_path.rglob("*escape*")) and not (tmp_path / "out").exists()
+
+
+def test_bad_specs_exit_2_with_one_line_in_seconds(tmp_path, capsys):
+    import time
+    cases = [dict(n_agents=10**18), dict(n_agents=100), dict(agent_radius=1e-12),
+             dict(bounds={"lo": [-1e300, -1e300], "hi": [1e300, 1e300]}),
+             dict(spawn=[{"lo": [0.0, 0.0], "hi": [0.05, 0.05]}], n_agents=3)]
+    for changes in cases:
+        spec = _spec_file(tmp_path, **changes)
+        capsys.readouterr()
+        t0 = time.perf_counter()
+        assert main(["--spec", str(spec), "--out", str(tmp_path / "o")]) == 2, changes
+        assert time.perf_counter() - t0 < 5.0, changes
+        err = capsys.readouterr().err
+        assert err.startswith("error: layout field '") and len(err.strip().splitlines()) == 1, err
+    for bad in (tmp_path / "missing.toml", tmp_path):                      # unreadable: still one line
+        assert main(["--spec", str(bad)]) == 2
+        assert capsys.readouterr().err.startswith("error: ")
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_layout_manifest_is_self_hashed(tmp_path):
+    from icwm_mj.io import ManifestError, read_manifest
+    assert main(["--env", "give_way", "--out", str(tmp_path)]) == 0
+    path = tmp_path / "give_way_default.json"
+    assert read_manifest(path, format="icwm-mj/layout")["env"] == "give_way"
+    path.write_text(path.read_text().replace('"give_way"', '"navigation"'))
+    try:
+        read_manifest(path)
+    except ManifestError as err:
+        assert err.field == "env"
+    else:
+        raise AssertionError("an edited manifest loaded")
