@@ -23,10 +23,13 @@ MODEL_KINDS: dict[str, type[WorldModel]] = {c.kind: c for c in (AWM, FOCUS, BCWM
 
 
 def make_model(kind: str, config: ModelConfig = ModelConfig(), train: TrainConfig = TrainConfig()) -> WorldModel:
-    """A fresh model of ``kind`` (one of ``MODEL_KINDS``: awm, focus, bcwm, icwm, ricwm, cvae)."""
-    if kind not in MODEL_KINDS:
-        raise ConfigError(f"kind: must be one of {sorted(MODEL_KINDS)}, got {kind!r}")
-    return MODEL_KINDS[kind](config, train)
+    """A fresh model of ``kind`` (one of ``MODEL_KINDS``: awm, focus, bcwm, icwm, ricwm, cvae; the
+    paper's spellings AWM, FOCUS, BC-WM, ICWM, R-ICWM, C-VAE are accepted too)."""
+    key = kind.lower().replace("-", "").replace("_", "") if isinstance(kind, str) else kind
+    if key not in MODEL_KINDS:
+        raise ConfigError(f"kind: must be one of {sorted(MODEL_KINDS)} (or AWM, FOCUS, BC-WM, ICWM, R-ICWM, "
+                          f"C-VAE), got {kind!r}")
+    return MODEL_KINDS[key](config, train)
 
 
 __all__ = [
