@@ -51,17 +51,19 @@ def stratified_spearman(x: Sequence[float], y: Sequence[float], groups: Sequence
     per = {g: _rho(x[b], y[b]) for g, b in blocks.items()}
     w = {g: len(b) for g, b in blocks.items()}
     n = sum(w.values())
-
-    def pooled(yy: dict) -> float:
-        return sum(w[g] * _rho(x[b], yy[g]) for g, b in blocks.items()) / n
-
     obs = sum(w[g] * per[g] for g in blocks) / n
     rng = np.random.default_rng(seed)
-    ys = {g: y[b] for g, b in blocks.items()}
-    exceed = 0
-    for _ in range(n_permutations):
-        perm = {g: rng.permutation(v) for g, v in ys.items()}
-        exceed += abs(pooled(perm)) >= abs(obs) - 1e-12
+    null = np.zeros(n_permutations)
+    for g, b in blocks.items():          # vectorized over permutations: ranks of y shuffled in the group
+        rx = stats.rankdata(x[b])
+        rx = rx - rx.mean()
+        ry = stats.rankdata(y[b])
+        ry = ry - ry.mean()
+        den = np.sqrt((rx ** 2).sum() * (ry ** 2).sum())
+        perm = rng.permuted(np.tile(ry, (n_permutations, 1)), axis=1)
+        null += w[g] * (perm @ rx) / den
+    null /= n
+    exceed = int((np.abs(null) >= abs(obs) - 1e-12).sum())
     return StratifiedSpearman(float(obs), (1 + exceed) / (1 + n_permutations), int(n), len(blocks),
                               {str(g): float(r) for g, r in per.items()})
 

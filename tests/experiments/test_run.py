@@ -1,0 +1,121 @@
+"""experiments.run end to end on a tiny give_way grid (real stages): outputs, resume, kill -9."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from experiments.run import main
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = REPO / "tests" / "sweep" / "tiny_give_way.toml"      # presets tiny, tiny2
+
+
+@pytest.fixture(scope="module")
+def tiny_profile_file() -> Path:
+    return TINY
+
+
+def _args(profile_file, out, *extra, profile="tiny"):
+    return ["--env", "give_way", "--profile", profile, "--profile-file", str(profile_file), "--out", str(out),
+            "--no-progress", *extra]
+
+
+def _table(out) -> list[dict]:
+    return pq.read_table(Path(out) / "give_way" / "tiny" / "results.parquet").to_pylist()
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tiny_profile_file, tmp_path_factory):  # noqa: F811
+    out = tmp_path_factory.mktemp("runs")
+    assert main(_args(tiny_profile_file, out, "--executor", "serial")) == 0
+    return out
+
+
+def test_outputs(tiny_run):
+    d = tiny_run / "give_way" / "tiny"
+    rows = _table(tiny_run)
+    kinds = {r["row_kind"] for r in rows}
+    assert kinds == {"model", "discovery"}
+    model = [r for r in rows if r["row_kind"] == "model"]
+    assert {r["model"] for r in model} == {"awm", "icwm"}
+    assert {r["eval_set"] for r in model} == {"adversarial", "random"}
+    assert {r["metric"] for r in model} == {"mse", "delta_variance", "rel_sigma05", "persistence_ratio"}
+    assert {r["seed"] for r in model if r["member"] >= 0} == {0, 1}          # K = 2 ensemble members
+    for r in model:
+        if r["metric"] in ("mse", "delta_variance"):
+            assert r["value"] > 0 and r["persistence"] > 0 and r["linear"] > 0
+        assert r["graph_error"] is not None and r["graph_algorithm"] == "pcmciplus"
+    rel = [r for r in model if r["metric"] == "rel_sigma05" and r["sigma"] == 0.5]
+    assert rel and all(abs(r["value"]) < 1e-12 for r in rel)                 # σ = 0.5 is its own reference
+    disc = [r for r in rows if r["row_kind"] == "discovery" and r["metric"] == "normalized_spectral"]
+    assert sorted(r["sigma"] for r in disc) == [0.5, 0.99] and all(0 <= r["value"] <= 1 for r in disc)
+    assert (d / "results.csv").read_text().splitlines()[0].startswith('"row_kind","env","obs"')
+    for name in ("fig3a_graph_error", "fig3b_adversarial", "fig3d_error_vs_graph", "fig3e_common_cause",
+                 "sweep_full_normal"):
+        assert (d / "figures" / f"{name}.png").stat().st_size > 1000
+        assert (d / "figures" / f"{name}.pdf").exists()
+    report = (d / "report.md").read_text()
+    for claim in ("C3", "C4", "C5"):
+        assert f"### {claim}" in report
+    assert report.count("Verdict: **") == 3 and "Status: **complete**" in report
+
+
+def test_dry_run_counts_and_estimates(tiny_run, tiny_profile_file, capsys):
+    assert main(_args(tiny_profile_file, tiny_run, "--dry-run")) == 0
+    out = capsys.readouterr().out
+    assert "model          4 cells  done     4" in out and "measured rate" in out
+    assert main(_args(tiny_profile_file, tiny_run, "--dry-run", profile="tiny2")) == 0   # one more σ
+    out = capsys.readouterr().out
+    assert "model          6 cells  done     4" in out and "pending     2" in out
+
+
+@pytest.mark.slow
+def test_kill_9_then_resume_gives_the_same_table(tiny_run, tiny_profile_file, tmp_path, capsys):
+    out = tmp_path / "killed"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "experiments.run", *_args(tiny_profile_file, out, "--executor", "serial")]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and len(list(out.glob("cells/*/*/done.json"))) < 6:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = list(out.glob("cells/*/*/done.json"))
+    assert 6 <= len(done) < 23, "the kill should land mid-sweep"
+    for p in done:                       # nothing that looks finished is incomplete
+        rec = json.loads(p.read_text())
+        for name, meta in rec["files"].items():
+            assert (p.parent / name).stat().st_size == meta["size"]
+    assert main(_args(tiny_profile_file, out, "--executor", "serial")) == 0
+    assert _table(out) == _table(tiny_run)
+    capsys.readouterr()
+    assert main(_args(tiny_profile_file, out, "--executor", "serial")) == 0      # and once more: all cached
+    assert "ran 0 cells" in capsys.readouterr().out and _table(out) == _table(tiny_run)
+    report = (out / "give_way" / "tiny" / "report.md").read_text()
+    assert "(killed)" in report
+
+
+@pytest.mark.slow
+def test_local_pool_matches_serial(tiny_run, tiny_profile_file, tmp_path):
+    assert main(_args(tiny_profile_file, tmp_path, "--executor", "local", "--workers", "2")) == 0
+    a, b = _table(tmp_path), _table(tiny_run)
+    assert a == b
+
+
+@pytest.mark.slow
+def test_ray_matches_local(tiny_run, tiny_profile_file, tmp_path):
+    pytest.importorskip("ray")
+    assert main(_args(tiny_profile_file, tmp_path, "--executor", "ray", "--workers", "2")) == 0
+    a, b = _table(tmp_path), _table(tiny_run)
+    assert len(a) == len(b) and a == b
+    vals = np.array([r["value"] for r in a if r["metric"] == "mse"])
+    assert np.all(np.isfinite(vals))

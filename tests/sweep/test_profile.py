@@ -1,0 +1,38 @@
+import pytest
+
+from icwm_mj.sweep.profile import ProfileError, available_presets, load_profile, profile_path
+
+
+@pytest.mark.parametrize("env", ["give_way", "navigation", "two_door"])
+def test_every_env_has_smoke_and_paper(env):
+    assert {"smoke", "paper"} <= set(available_presets(profile_path(env)))
+    paper = load_profile(env, "paper")
+    assert paper.sigmas == (0.01, 0.25, 0.5, 0.75, 0.99)
+    assert set(paper.models) | set(paper.sigma0_models) == {"awm", "focus", "bcwm", "icwm", "ricwm", "cvae"}
+    assert paper.sigma0_models == ("focus", "bcwm") and paper.seeds == 5
+    assert paper.epochs == 50 and paper.epochs_by_model["cvae"] == 100
+    assert len(paper.obs) == 2 and paper.algorithms == ("pcmciplus", "pc")
+    smoke = load_profile(env, "smoke")
+    assert smoke.epochs < paper.epochs and smoke.regimes[0].transitions > 0
+
+
+def test_paper_regimes_follow_the_paper():
+    assert [r.name for r in load_profile("give_way", "paper").regimes] == ["normal", "high"]
+    assert [r.name for r in load_profile("give_way", "paper-high").regimes] == ["high"]
+    assert [r.name for r in load_profile("navigation", "paper").regimes] == ["normal"]
+    assert load_profile("navigation", "paper").agents == (2, 3, 4)
+
+
+def test_overrides_and_errors(tiny_profile_file, tmp_path):
+    p = load_profile("give_way", "tiny2", path=tiny_profile_file, overrides={"seeds": 3})
+    assert p.sigmas == (0.5, 0.75, 0.99) and p.seeds == 3
+    with pytest.raises(ProfileError, match="preset 'nope'"):
+        load_profile("give_way", "nope", path=tiny_profile_file)
+    with pytest.raises(ProfileError, match="unknown keys.*'sigmass'"):
+        load_profile("give_way", "tiny", path=tiny_profile_file, overrides={"sigmass": [0.1]})
+    with pytest.raises(ProfileError, match="obs"):
+        load_profile("give_way", "tiny", path=tiny_profile_file, overrides={"obs": ["partial"]})
+    with pytest.raises(ProfileError, match="model kinds"):
+        load_profile("give_way", "tiny", path=tiny_profile_file, overrides={"models": ["transformer"]})
+    with pytest.raises(ProfileError, match="is for env"):
+        load_profile("navigation", "tiny", path=tiny_profile_file)
