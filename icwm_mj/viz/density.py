@@ -16,8 +16,8 @@ from one ranking of all errors), Benjamini–Hochberg at q = 0.05
 (:func:`icwm_mj.evaluation.zone_ratio_test`, on cell means) goes into the caption.
 
 :func:`record_density` draws the scene (walls, closed doors), the pinned agents (magenta), the
-zone (dashed cyan), one heat image per σ (a colour per cell on a log scale shared by all σ; grey
-where nothing was sampled) and gold outlines on flagged cells, and records them with σ as the
+zone (dashed cyan), one heat image per σ (a colour per cell on a log scale shared by all σ;
+transparent where nothing was sampled) and gold outlines on flagged cells, and records them with σ as the
 timeline (``.viser`` and/or self-contained HTML).
 """
 
@@ -118,6 +118,30 @@ def probe_errors(model, ds) -> tuple[np.ndarray, np.ndarray]:
     return err, cells[data.episode_ids // int(p["per_cell"])]
 
 
+def cell_p_values(err: np.ndarray, cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided Mann–Whitney p-values that each cell's errors exceed all other cells' errors.
+
+    ``err (n,)`` per transition, ``cell (n,)`` integer cell ids; returns (the cell ids, their p).
+    One ranking of all errors serves every cell: the rest of the sample is everything else, so a
+    cell's rank sum in the pooled ranking is its U statistic plus n(n+1)/2 (normal approximation
+    with tie correction, no continuity correction).
+    """
+    ids, inverse = np.unique(cell, return_inverse=True)
+    if len(ids) < 2:
+        return ids, np.ones(len(ids))
+    ranks = stats.rankdata(err)
+    N = len(err)
+    n = np.bincount(inverse).astype(float)
+    u = np.bincount(inverse, weights=ranks) - n * (n + 1) / 2
+    m = N - n
+    _, ties = np.unique(err, return_counts=True)
+    tie = (ties ** 3 - ties).sum() / (N * (N - 1))
+    sd = np.sqrt(n * m / 12 * ((N + 1) - tie))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.where(sd > 0, (u - n * m / 2) / sd, 0.0)
+    return ids, stats.norm.sf(z)
+
+
 def density_map(label: str, model, probes: Sequence, layout) -> DensityMap:
     """The error map of ``model`` on the probe datasets ``probes`` (same grid; averaged per cell)."""
     p0 = probes[0].manifest["probe"]
@@ -134,23 +158,17 @@ def density_map(label: str, model, probes: Sequence, layout) -> DensityMap:
         np.add.at(counts[k], (cells[:, 0], cells[:, 1]), 1)
         all_err.append(err)
         all_cell.append(cells[:, 0] * shape[1] + cells[:, 1])
-    with np.errstate(invalid="ignore"):
-        per = sums / counts                                      # NaN where a dataset misses a cell
-    err_map = np.nanmean(np.where(counts > 0, per, np.nan), axis=0) if np.any(counts) else np.full(shape, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per = np.where(counts > 0, sums / np.maximum(counts, 1), 0.0)
+        n_sets = (counts > 0).sum(axis=0)                      # datasets that sample each cell
+        err_map = np.where(n_sets > 0, per.sum(axis=0) / np.maximum(n_sets, 1), np.nan)
     err, cell = np.concatenate(all_err), np.concatenate(all_cell)
     flagged = np.zeros(shape, bool)
-    ids = np.unique(cell)
+    ids, p_cell = cell_p_values(err, cell)
     if len(ids) > 1:
-        ranks = stats.rankdata(err)
-        N = len(err)
-        n = np.bincount(cell, minlength=shape[0] * shape[1])[ids].astype(float)
-        rsum = np.bincount(cell, weights=ranks, minlength=shape[0] * shape[1])[ids]
-        m = N - n
-        u = rsum - n * (n + 1) / 2
-        z = (u - n * m / 2) / np.sqrt(n * m * (N + 1) / 12)
         from icwm_mj.evaluation import benjamini_hochberg
 
-        reject, _ = benjamini_hochberg(stats.norm.sf(z), Q)
+        reject, _ = benjamini_hochberg(p_cell, Q)
         flagged.flat[ids[reject]] = True
     sampled = ~np.isnan(err_map)
     iy, ix = np.nonzero(sampled)
@@ -168,16 +186,17 @@ def density_map(label: str, model, probes: Sequence, layout) -> DensityMap:
 
 
 def heat_image(err: np.ndarray, vmin: float, vmax: float) -> np.ndarray:
-    """(ny, nx, 4) uint8 RGBA of log10(err) on ``[vmin, vmax]`` (log10 units), row 0 at the top
-    (the highest y) as images are drawn; unsampled cells light grey and half transparent."""
+    """(ny, nx, 4) uint8 RGBA of log10(err) on ``[vmin, vmax]`` (log10 units); row 0 is the lowest y
+    (viser lays image row 0 along -y); unsampled cells transparent."""
     import matplotlib
 
     cmap = matplotlib.colormaps[CMAP]
     with np.errstate(divide="ignore", invalid="ignore"):
         v = (np.log10(np.maximum(err, 1e-12)) - vmin) / max(vmax - vmin, 1e-9)
     rgba = (cmap(np.clip(np.nan_to_num(v), 0, 1)) * 255).astype(np.uint8)
-    rgba[np.isnan(err)] = (200, 200, 200, 90)
-    return rgba[::-1].copy()
+    rgba[np.isnan(err)] = (0, 0, 0, 0)
+    f = max(1, int(math.ceil(512 / max(rgba.shape[:2]))))     # crisp cells: the client filters textures
+    return np.repeat(np.repeat(rgba, f, axis=0), f, axis=1)
 
 
 def _dashed(points: np.ndarray, z: float, dash: float = 0.05) -> np.ndarray:
@@ -212,7 +231,7 @@ class DensityScene:
     def __init__(self, server, layout, model_mjcf, maps: Sequence[DensityMap], pins: Sequence[Sequence[float]],
                  zone: Zone, title: str):
         geom = scene_geometry(model_mjcf)
-        set_camera(server, geom)
+        set_camera(server, geom, tilt=0.08)
         scene = server.scene
         self.drawer = SceneDrawer(scene, geom, prefix="/scene")
         self.drawer.update({})                      # no agents; doors closed, as in the probes

@@ -32,6 +32,7 @@ FLOOR_COLOR = (236, 236, 236)
 TRAIL_COLOR_SCALE = 0.75
 LIDAR_HIT = (230, 70, 50)
 LIDAR_FREE = (250, 190, 170)
+CAMERA_FOV_DEG = 45.0
 
 
 def rgb255(rgba) -> tuple[int, int, int]:
@@ -269,7 +270,7 @@ class SceneDrawer:
             for g in geom.goals:
                 self.goals[g.index] = scene.add_cylinder(
                     f"{p}/goals/{g.index}", radius=g.radius, height=0.004, color=g.color, opacity=max(g.opacity, 0.6),
-                    wxyz=(math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0), position=(*g.position, 0.003))
+                    position=(*g.position, 0.003))                   # viser's cylinder axis is z
         for a in geom.agents:
             frame = scene.add_frame(f"{p}/agents/{a.index}", show_axes=False, position=(0.0, 0.0, a.z))
             scene.add_icosphere(f"{p}/agents/{a.index}/body", radius=a.radius, color=a.color,
@@ -338,12 +339,16 @@ class SceneDrawer:
                 self.trails[k] = None
 
 
-def set_camera(server, geom: SceneGeometry) -> None:
-    """A top-down-ish initial camera that frames the scene."""
+def set_camera(server, geom: SceneGeometry, tilt: float = 0.25) -> None:
+    """An initial camera above the scene that frames it (45° field of view), tilted by ``tilt``."""
     cx, cy = geom.center
-    size = geom.size
+    (x0, y0), (x1, y1) = geom.extent
+    fov = math.radians(CAMERA_FOV_DEG)
+    half = math.tan(fov / 2)            # fit the height and, on a 16:9 view, the width
+    dist = 1.12 * max((y1 - y0) / 2 / half, (x1 - x0) / 2 / (half * 16 / 9)) + 0.3
+    server.initial_camera.fov = fov
     server.initial_camera.look_at = (cx, cy, 0.0)
-    server.initial_camera.position = (cx, cy - 0.3 * size, 0.72 * size + 0.3)
+    server.initial_camera.position = (cx, cy - tilt * dist, dist)
     server.initial_camera.up = (0.0, 0.0, 1.0)
 
 

@@ -30,6 +30,7 @@ FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftsh
 HIDE_NOTICES = ("(() => { const s = document.createElement('style');"
                 " s.textContent = '[class*=\"Notification\"] { display: none !important; }';"
                 " document.head.appendChild(s); })()")
+PAUSE = "window.dispatchEvent(new KeyboardEvent('keydown', {code: 'Space', key: ' '}))"
 """Viser's client shows a "software WebGL" notice under SwiftShader; a screenshot hides it."""
 
 
@@ -48,7 +49,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int) -> bytes:
+async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int, pause: bool,
+                   settle_s: float) -> bytes:
     import websockets
 
     async with websockets.connect(ws_url, max_size=64 * 1024 * 1024) as ws:
@@ -70,6 +72,9 @@ async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int
         await call("Page.enable")
         await call("Page.navigate", url=url)
         await asyncio.sleep(wait_s)
+        if pause:       # viser's player toggles on Space; then let the slow renderer catch up
+            await call("Runtime.evaluate", expression=PAUSE)
+            await asyncio.sleep(settle_s)
         await call("Runtime.evaluate", expression=HIDE_NOTICES)
         await asyncio.sleep(0.5)
         shot = await call("Page.captureScreenshot", format="png")
@@ -77,8 +82,13 @@ async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int
 
 
 def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 720, wait_s: float = 12.0,
-               timeout_s: float = 120.0) -> Path:
-    """Open ``url`` (``file://`` or loopback ``http://``) in headless Chromium and write a PNG to ``out``."""
+               pause: bool = True, settle_s: float = 4.0, timeout_s: float = 120.0) -> Path:
+    """Open ``url`` (``file://`` or loopback ``http://``) in headless Chromium and write a PNG to ``out``.
+
+    After ``wait_s`` s a recording's playback is paused (``pause``) and the page gets ``settle_s``
+    s more: under SwiftShader the scene's React-drawn nodes (lines, labels) lag the pose updates
+    of a playing recording by several frames, so a shot of a playing replay would show agents
+    ahead of their trails."""
     binary = chromium()
     if binary is None:
         raise RuntimeError("no chromium binary (Debian: apt-get install chromium)")
@@ -99,7 +109,7 @@ def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 72
                     time.sleep(0.3)
             if ws_url is None:
                 raise RuntimeError("chromium did not open its DevTools port")
-            png = asyncio.run(asyncio.wait_for(_capture(ws_url, url, wait_s, width, height), timeout_s))
+            png = asyncio.run(asyncio.wait_for(_capture(ws_url, url, wait_s, width, height, pause, settle_s), timeout_s))
         finally:
             proc.terminate()
             try:
