@@ -187,6 +187,7 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
     total = Counter(c.stage for c in todo)
     finished: Counter = Counter()
     waiting = {c.key: c for c in todo}
+    order = {c.key: i for i, c in enumerate(plan.cells)}          # plan order: depth first per dataset
     failed: set[str] = set()
     running: dict[Any, Cell] = {}
     spent_est, spent_real = 0.0, 0.0
@@ -210,7 +211,7 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
                     bar.update(1)
                     finished[c.stage] += 1
             ready = [c for c in waiting.values() if all(k in done for k in c.inputs.values())]
-            ready.sort(key=lambda c: STAGE_ORDER.index(c.stage) if c.stage in STAGE_ORDER else 99)
+            ready.sort(key=lambda c: (c.stage != "evaluate", order[c.key]))   # finish results first
             slots = 1 if isinstance(backend, _Serial) else max(1, workers)
             for c in ready[:max(0, slots - len(running))]:
                 running[backend.submit(c)] = c

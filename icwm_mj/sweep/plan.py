@@ -87,6 +87,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
     plan = Plan(p)
     experts = {} if experts is None else experts
     sigmas = sorted(set(p.sigmas) | ({0.0} if p.sigma0_models else set()))
+    shared = {}
     for agents in p.agents:
         for obs in p.obs:
             base = {"env": env, "obs": obs, "agents": agents}
@@ -96,6 +97,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                                             "_units": p.truth_states},
                                   label=f"truth {env}/{obs}/n{agents}", tags=dict(base)))
             evals = {}
+            shared[(agents, obs)] = (base, expert, truth, evals)
             for kind in p.eval_sets:
                 spec = _spec_dict(env=env, kind=kind, obs=obs, n_agents=agents, sigma=EVAL_SIGMA[kind],
                                   episodes=p.eval_episodes, max_steps=p.eval_max_steps or None, seed=p.seed,
@@ -104,7 +106,10 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                 evals[kind] = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": units},
                                             label=f"eval {kind} {env}/{obs}/n{agents}",
                                             tags={**base, "kind": kind, "sigma": EVAL_SIGMA[kind]}))
-            for regime in p.regimes:
+    for regime in p.regimes:            # regime outermost: a partial sweep has whole regimes
+        for agents in p.agents:
+            for obs in p.obs:
+                base, expert, truth, evals = shared[(agents, obs)]
                 n = regime.transitions or PROFILES[regime.collect_profile].train_transitions(env, agents, obs)
                 for rep in range(p.replicates):
                     for sigma in sigmas:
@@ -153,7 +158,8 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
 # ---------------------------------------------------------------------- cost estimates
 DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2-core machine, niced)
     "dataset": 4e-4, "truth": 2e-3, "discovery": 2e-4, "baseline": 3e-6, "evaluate": 1.0,
-    "model": {"awm": 1.2e-6, "focus": 1.2e-6, "bcwm": 1.2e-6, "icwm": 1.3e-6, "ricwm": 4e-6, "cvae": 1.6e-6},
+    # model: seconds per (training row x epoch x member), K = 5 batched, batch 128, measured on give_way 30k
+    "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5},
 }
 
 
