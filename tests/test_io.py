@@ -180,3 +180,42 @@ def test_committed_expert_manifests_are_sealed():
     assert paths
     for p in paths:
         assert read_manifest(p)["policy_sha256"]
+
+
+@pytest.mark.parametrize("target, edit, field", [
+    ("manifest.json", lambda d: d["flow_config"].__setitem__("bins", 4), "flow_config"),
+    ("manifest.json", lambda d: d.__setitem__("spine_kind", "awm"), "spine_kind"),
+    ("spine/manifest.json", lambda d: d.__setitem__("kind", "awm"), "kind"),
+])
+def test_edited_flow_checkpoint_is_refused(tmp_path, target, edit, field):
+    from icwm_mj.models import CheckpointError, FlowConfig, SpineCloud, TrainConfig
+    from icwm_mj.models.base import load_model
+    ckpt = _tiny_icwm(tmp_path)
+    import numpy as np
+
+    from icwm_mj.models import Transitions
+    rng = np.random.default_rng(1)
+    s, a = rng.normal(size=(200, 2)), rng.normal(size=(200, 1))
+    data = Transitions(s, a, 0.9 * s + 0.5 * a + 0.1 * rng.normal(size=(200, 2)), np.arange(200) // 20,
+                       ("agent0.x", "agent0.y"), ("agent0.ux",))
+    cloud = SpineCloud(load_model(ckpt), FlowConfig(transforms=1, hidden_features=(8,)),
+                       TrainConfig(epochs=1, progress=False)).fit(data, data)
+    out = cloud.save(tmp_path / "cloud")
+    SpineCloud.load(out)
+    _edit(out / target, edit)
+    with pytest.raises(CheckpointError, match=f"{field}: .*edited"):
+        SpineCloud.load(out)
+
+
+def test_resume_does_not_keep_an_edited_manifest(tmp_path):
+    from icwm_mj.collect.datasets import CollectSpec, collect_to
+    from icwm_mj.collect.storage import load_dataset
+    from icwm_mj.experts import load_expert
+    spec = CollectSpec("give_way", "train", sigma=0.5, transitions=200, batch=2)
+    expert = load_expert("give_way", kind="scripted")
+    path = tmp_path / "g.arrow"
+    first = collect_to(path, spec, expert, progress=False)
+    _edit(path.with_suffix(".json"), lambda d: d.__setitem__("sigma", 0.9))
+    again = collect_to(path, spec, expert, progress=False)              # refused, so collected again
+    assert again.manifest["sigma"] == 0.5 and load_dataset(path).manifest["sigma"] == 0.5
+    assert again.manifest["sha256"] == first.manifest["sha256"]           # same seed, same bytes
