@@ -219,3 +219,16 @@ def test_resume_does_not_keep_an_edited_manifest(tmp_path):
     again = collect_to(path, spec, expert, progress=False)              # refused, so collected again
     assert again.manifest["sigma"] == 0.5 and load_dataset(path).manifest["sigma"] == 0.5
     assert again.manifest["sha256"] == first.manifest["sha256"]           # same seed, same bytes
+
+
+def test_a_writer_killed_mid_write_leaves_a_temp_the_next_write_removes(tmp_path):
+    target = tmp_path / "big.arrow"
+    code = ("import os, signal, icwm_mj.io as io\n"
+            "os.replace = lambda *a: os.kill(os.getpid(), signal.SIGKILL)\n"   # die just before the rename
+            f"io.atomic_write_bytes({str(target)!r}, b'x' * (1 << 20))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True)
+    assert proc.returncode == -9
+    left = list(tmp_path.glob(".big.arrow.*.tmp"))
+    assert len(left) == 1 and left[0].stat().st_size == 1 << 20 and not target.exists()
+    atomic_write_bytes(target, b"done")
+    assert not list(tmp_path.glob(".big.arrow.*.tmp")) and target.read_bytes() == b"done"
