@@ -3,6 +3,7 @@
     python -m tools.view PATH [--host 127.0.0.1] [--port 8080] [--model DIR]
     python -m tools.view DATASET.arrow --episode 3 --record OUT.viser --html OUT.html [--model DIR]
     python -m tools.view --density PROBE.arrow [PROBE2.arrow] --model 0.01=DIR --model 0.5=DIR [--html OUT.html]
+    python -m tools.view --density PROBE.arrow [PROBE2.arrow] --maps 0.01=CELL --maps 0.5=CELL [--html OUT.html]
 
 PATH is a layout spec (``.toml``, e.g. from ``tools.layouts --spec``), an exported MJCF (``.xml``),
 a dataset (``.arrow`` with its ``.json`` manifest) or a recorded replay (``.viser``). The scene is
@@ -15,7 +16,8 @@ The server listens on 127.0.0.1 unless ``--host`` says otherwise, refuses a port
 0`` takes any free one), prints the URL it really bound and stops cleanly on Ctrl-C. With
 ``--record`` / ``--html`` nothing is served: the replay is written (the HTML is self-contained and
 opens from disk). ``--density`` replays grid-probe error maps of one model per σ over the scene,
-σ as the timeline. ``--screenshot OUT.png`` (with ``--html``) photographs the HTML in headless
+σ as the timeline: computed from ``--model`` checkpoints on the probes, or read from the analyses'
+error-map cells (``--maps``, ``maps.npz``); the probes give the scene. ``--screenshot OUT.png`` (with ``--html``) photographs the HTML in headless
 Chromium. Errors (bad path, unknown file kind, busy port) exit with status 2 and one line.
 """
 
@@ -32,7 +34,7 @@ from icwm_mj.viz.replay import DEFAULT_HOST, DEFAULT_PORT, ViewError
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m tools.view", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n".join(__doc__.splitlines()[2:5]))
+                                epilog="\n".join(__doc__.splitlines()[2:6]))
     p.add_argument("path", nargs="?", type=Path, help="layout .toml, MJCF .xml, dataset .arrow or .viser recording")
     p.add_argument("--host", default=DEFAULT_HOST, help=f"interface to listen on (default {DEFAULT_HOST})")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"port (default {DEFAULT_PORT}; 0: any free port)")
@@ -47,6 +49,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, default=None, help="record at most this many steps")
     p.add_argument("--density", nargs="+", type=Path, metavar="PROBE.arrow",
                    help="error-density replay over these grid-probe datasets (one per pinned agent)")
+    p.add_argument("--maps", action="append", default=[], metavar="[SIGMA=]FOLDER",
+                   help="with --density: an error-map cell of experiments.analyses (maps.npz), repeatable")
+    p.add_argument("--permutations", type=int, default=200,
+                   help="with --density --model: MMD permutations per cell for the BH flags (0: no flags)")
     return p
 
 
@@ -88,18 +94,24 @@ def run(args) -> int:
     _check_outputs(args)
     headless = args.record is not None or args.html is not None
     if args.density:
-        from icwm_mj.viz.density import DensityServer, build_maps, load_density_inputs, record_density
+        from icwm_mj.viz.density import (DensityServer, load_models, load_probes, maps_from_analyses,
+                                         maps_from_models, record_density)
 
         if args.path is not None:
             raise ViewError("--density takes probe datasets, not a PATH")
-        layout, probes, models = load_density_inputs(args.density, args.model)
-        maps = build_maps(layout, probes, models)
+        if args.permutations < 0:
+            raise ViewError(f"--permutations must be >= 0, got {args.permutations}")
+        layout, probes = load_probes(args.density)
+        maps = maps_from_analyses(args.maps) if args.maps else []
+        if args.model or not args.maps:
+            maps += maps_from_models(probes, load_models(args.model), flag=args.permutations > 0,
+                                     n_permutations=max(args.permutations, 1))
         if headless:
-            for kind, path in record_density(layout, probes, maps, viser_out=args.record, html_out=args.html).items():
+            for kind, path in record_density(layout, maps, viser_out=args.record, html_out=args.html).items():
                 print(f"{kind:8s} {path}")
             _shoot(args)
             return 0
-        return _serve(DensityServer(layout, probes, maps, host=args.host, port=args.port), "an error-density replay")
+        return _serve(DensityServer(layout, maps, host=args.host, port=args.port), "an error-density replay")
     if args.path is None:
         raise ViewError("give a PATH (layout .toml, MJCF .xml, dataset .arrow or .viser recording) or --density")
     from icwm_mj.viz.replay import RecordingServer, ReplayServer, attach_model, load_source, record_replay
