@@ -191,8 +191,11 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
     failed: set[str] = set()
     running: dict[Any, Cell] = {}
     spent_est, spent_real = 0.0, 0.0
+    import sys
+
     bar = tqdm(total=len(todo), desc=f"sweep {plan.profile.env}/{plan.profile.name}", unit="cell",
-               disable=not progress, dynamic_ncols=True)
+               disable=not progress, dynamic_ncols=True,
+               mininterval=0.5 if sys.stderr.isatty() else 60.0)     # a log file gets a line a minute
 
     def postfix() -> None:
         left = sum(est[k] for k in waiting) + sum(est[c.key] for c in running.values())
