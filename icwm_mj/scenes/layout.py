@@ -23,8 +23,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import tomli_w
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy import ndimage
 
 from icwm_mj.io import atomic_write_text
 
@@ -370,10 +369,10 @@ def _block(axis: np.ndarray, lo: float, hi: float, pad: int = 0) -> slice:
     return slice(i0, i1)
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=8)
 def _components(layout: Layout, resolution: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(xs, ys, free, labels)``: the free-cell grid and its connected components (labels
-    (ny, nx); cells joined by wall-free segments). Cached per layout (layouts are frozen)."""
+    """``(xs, ys, free, labels)``: the free-cell grid and its connected components (labels (ny, nx),
+    0 on blocked cells; cells joined by wall-free segments). Cached per layout (layouts are frozen)."""
     xs, ys = layout.grid_axes(resolution)
     ny, nx = len(ys), len(xs)
     r = layout.agent_radius - 1e-9
@@ -398,11 +397,11 @@ def _components(layout: Layout, resolution: float | None) -> tuple[np.ndarray, n
             v[vy, bx] &= np.hypot(ddx, sdy) >= r
     h &= free[:, :-1] & free[:, 1:]
     v &= free[:-1, :] & free[1:, :]
-    idx = np.arange(ny * nx).reshape(ny, nx)
-    a = np.concatenate([idx[:, :-1][h], idx[:-1, :][v]])
-    b = np.concatenate([idx[:, 1:][h], idx[1:, :][v]])
-    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(ny * nx, ny * nx))
-    labels = connected_components(graph, directed=False)[1].reshape(ny, nx)
+    # components of the cell graph: cells at even, edges at odd positions of a twice-as-fine grid,
+    # labelled with 4-connectivity (odd-odd positions stay empty, so only edges join cells)
+    fine = np.zeros((2 * ny - 1, 2 * nx - 1), bool)
+    fine[::2, ::2], fine[::2, 1::2], fine[1::2, ::2] = free, h, v
+    labels = ndimage.label(fine)[0][::2, ::2].copy()          # 0 on blocked cells (never a source)
     for arr in (xs, ys, free, labels):
         arr.setflags(write=False)
     return xs, ys, free, labels
@@ -623,10 +622,15 @@ def validate(layout: Layout) -> None:
     if layout.goals and len(layout.goals) != n:
         raise LayoutError("goals", f"needs one goal per agent ({n}), got {len(layout.goals)}")
     # --- geometry
-    for i, a in enumerate(layout.walls):
-        for j in range(i):
-            if a.overlap_area(layout.walls[j]) > 1e-12:
-                raise LayoutError(f"walls[{i}]", f"overlaps walls[{j}] ({layout.walls[j].name or j})")
+    if layout.walls:                                 # pairwise overlap areas, all at once
+        lo = np.array([w.lo for w in layout.walls])
+        hi = np.array([w.hi for w in layout.walls])
+        ext = np.maximum(np.minimum(hi[:, None], hi[None]) - np.maximum(lo[:, None], lo[None]), 0.0)
+        hits = np.tril((ext[..., 0] * ext[..., 1]) > 1e-12, k=-1)
+        if hits.any():
+            i = int(np.flatnonzero(hits.any(axis=1))[0])
+            j = int(np.flatnonzero(hits[i])[0])
+            raise LayoutError(f"walls[{i}]", f"overlaps walls[{j}] ({layout.walls[j].name or j})")
     layout.grid_axes()                               # refuses an oversized grid before allocating it
     tol = r - 1e-9
     regions = [(f"spawn[{i}]", s) for i, s in enumerate(layout.spawn)]

@@ -288,3 +288,20 @@ def test_every_spec_builds_and_steps_in_free_space_or_is_refused_in_seconds(spec
         assert np.isfinite(res.state).all()
         sim.reset()
     assert time.perf_counter() - t0 < 3 * FAST
+
+
+def test_the_largest_allowed_spec_validates_in_seconds():
+    from icwm_mj.scenes.layout import MAX_GRID_CELLS, MAX_WALLS, Wall
+    rng = np.random.default_rng(0)
+    walls: list[Wall] = []
+    while len(walls) < MAX_WALLS:                        # 256 posts around a clear centre
+        x, y = rng.uniform(-9.5, 9.5, 2)
+        w = Wall(name=f"w{len(walls)}", lo=(x, y), hi=(x + 0.05, y + 0.4))
+        if (abs(x) > 2.2 or abs(y) > 2.2) and all(w.overlap_area(k) <= 1e-12 for k in walls):
+            walls.append(w)
+    t0 = time.perf_counter()
+    lay = Layout(env="navigation", name="big", bounds=Rect(lo=(-10, -10), hi=(10, 10)), n_agents=16,
+                 agent_radius=0.08, walls=tuple(walls), spawn=(Rect(lo=(-2, -2), hi=(-0.5, -0.5)),),
+                 goal_region=Rect(lo=(0.5, 0.5), hi=(2, 2)))
+    assert time.perf_counter() - t0 < FAST
+    assert lay.free_grid()[2].size == MAX_GRID_CELLS
