@@ -248,9 +248,6 @@ class Sim:
         self.pinned[ids, agent] = True
         self._forward(ids)
 
-    def unpin(self, agent: int, ids: Any = None) -> None:
-        self.pinned[self._ids(ids), agent] = False
-
     def intervene(self, var: str, delta: float, ids: Any = None) -> bool:
         """Shift the physical quantity behind state variable ``var`` by ``delta`` in worlds ``ids``.
 

@@ -1,12 +1,21 @@
-"""PettingZoo ``ParallelEnv`` over one world of a :class:`~icwm_mj.envs.core.Sim`."""
+"""PettingZoo ``ParallelEnv`` over one world of a :class:`~icwm_mj.envs.core.Sim`.
+
+PettingZoo and gymnasium are the optional ``[pettingzoo]`` extra (``pip install 'icwm-mj[pettingzoo]'``;
+``[dev]`` has them too); without them importing this module raises an ``ImportError`` that says so.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
+
+try:
+    from gymnasium import spaces
+    from pettingzoo import ParallelEnv
+except ImportError as exc:  # a plain install: name the extra instead of a bare "No module named ..."
+    raise ImportError(f"the PettingZoo adapter needs PettingZoo and gymnasium ({exc.name or exc} is missing): "
+                      f"pip install 'icwm-mj[pettingzoo]'") from exc
 
 from icwm_mj.envs.core import Sim
 

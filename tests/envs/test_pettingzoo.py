@@ -39,3 +39,18 @@ def test_stepping_after_truncation_is_an_error():
     env.reset(seed=1)
     env.step(_zero(env))
     assert env.sim.t[0] == 1
+
+
+@pytest.mark.parametrize("missing", ["pettingzoo", "gymnasium"])
+def test_a_plain_install_names_the_extra(monkeypatch, missing):
+    """Without PettingZoo or gymnasium (a plain install) the adapter says which extra to install."""
+    import importlib
+    import sys
+
+    monkeypatch.setitem(sys.modules, missing, None)      # makes `import missing` raise ImportError
+    monkeypatch.delitem(sys.modules, "icwm_mj.envs.pettingzoo", raising=False)
+    with pytest.raises(ImportError, match=r"icwm-mj\[pettingzoo\]") as info:
+        importlib.import_module("icwm_mj.envs.pettingzoo")
+    assert missing in str(info.value)
+    with pytest.raises(ImportError, match=r"icwm-mj\[pettingzoo\]"):
+        pettingzoo_env("navigation")
