@@ -1,4 +1,4 @@
-"""Simulator core: ``make`` the batched MuJoCo simulator, or wrap it for PettingZoo / torchrl.
+"""Simulator core: ``make`` the batched MuJoCo simulator, or wrap it for PettingZoo / torchrl / dm_env.
 
 >>> sim = make("navigation", n_agents=2, batch=32, seed=0)
 >>> result = sim.step(actions)          # actions (32, 2, 2) in [-1, 1]
@@ -14,6 +14,7 @@ from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
 from icwm_mj.envs.schema import MISSING, Schema, Var
 
 if TYPE_CHECKING:
+    from icwm_mj.envs.dm_env import SimDmEnv
     from icwm_mj.envs.pettingzoo import SimParallelEnv
     from icwm_mj.envs.torchrl import SimTorchRLEnv
     from icwm_mj.scenes.layout import Layout
@@ -33,5 +34,12 @@ def torchrl_env(env: str, *, layout: Layout | str | os.PathLike | None = None, o
     return SimTorchRLEnv(make(env, layout=layout, obs=obs, n_agents=n_agents, batch=batch, seed=seed))
 
 
-__all__ = ["make", "pettingzoo_env", "torchrl_env", "Sim", "SimState", "StepResult", "ActionError",
+def dm_env_env(env: str, *, layout: Layout | str | os.PathLike | None = None, obs: str = "full",
+               n_agents: int | None = None, seed: int = 0) -> SimDmEnv:
+    """A multi-agent ``dm_env.Environment`` of one world: dict actions / observations / rewards per agent."""
+    from icwm_mj.envs.dm_env import SimDmEnv
+    return SimDmEnv(make(env, layout=layout, obs=obs, n_agents=n_agents, batch=1, seed=seed))
+
+
+__all__ = ["make", "pettingzoo_env", "torchrl_env", "dm_env_env", "Sim", "SimState", "StepResult", "ActionError",
            "PhysicsError", "Schema", "Var", "MISSING", "ENVS", "AGENT_COUNTS", "resolve_layout"]
