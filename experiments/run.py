@@ -63,9 +63,13 @@ def _append(path: Path, rec: dict) -> None:
 
 def invocations(log: list[dict], store, plan) -> list[dict]:
     """One record per invocation: wall seconds; a start without an end was killed, and its wall
-    time runs to the last cell it finished."""
+    time runs to its last heartbeat (written every 30 s), or to the last cell it finished."""
     starts = {r["id"]: r for r in log if r["event"] == "start" and not r.get("dry_run")}
     ends = {r["id"]: r for r in log if r["event"] == "end"}
+    beats: dict[str, float] = {}
+    for r in log:
+        if r["event"] in ("heartbeat", "killed"):
+            beats[r["id"]] = max(beats.get(r["id"], 0.0), r["time"])
     finished = []
     for c in plan.cells:
         p = store.path(c) / "done.json"
@@ -78,7 +82,7 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
             out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False})
         else:
             nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
-            last = max([t for t in finished if s["time"] <= t < nxt], default=s["time"])
+            last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], 0.0)], default=s["time"])
             out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": True})
     return out
 
@@ -111,8 +115,20 @@ def main(argv: list[str] | None = None) -> int:
     run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
     _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,
                        "executor": args.executor, "workers": args.workers})
-    summary = run_plan(plan, root, executor=args.executor, workers=args.workers, address=args.address,
-                       progress=not args.no_progress, rates=rates)
+    import threading
+
+    stop = threading.Event()
+
+    def heartbeat() -> None:      # so the wall time of a run killed with kill -9 is known
+        while not stop.wait(30.0):
+            _append(log_path, {"event": "heartbeat", "id": run_id, "time": time.time()})
+
+    threading.Thread(target=heartbeat, daemon=True).start()
+    try:
+        summary = run_plan(plan, root, executor=args.executor, workers=args.workers, address=args.address,
+                           progress=not args.no_progress, rates=rates)
+    finally:
+        stop.set()
     print(f"[run] {summary.text()}")
     rows = build_rows(plan, store)
     ctx = None

@@ -26,6 +26,9 @@ from icwm_mj.sweep.plan import Plan, estimate
 from icwm_mj.sweep.stages import STAGE_ORDER
 
 EXECUTORS = ("local", "ray", "serial")
+# which ready cell goes first: evaluations (cheap, they turn a model into results), then the cheap
+# data / discovery / baseline cells of every regime, then the expensive models, each in plan order
+PRIORITY = {"evaluate": 0, "dataset": 1, "truth": 1, "discovery": 1, "baseline": 1, "model": 2}
 
 
 @dataclass
@@ -214,7 +217,7 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
                     bar.update(1)
                     finished[c.stage] += 1
             ready = [c for c in waiting.values() if all(k in done for k in c.inputs.values())]
-            ready.sort(key=lambda c: (c.stage != "evaluate", order[c.key]))   # finish results first
+            ready.sort(key=lambda c: (PRIORITY.get(c.stage, 1), order[c.key]))
             slots = 1 if isinstance(backend, _Serial) else max(1, workers)
             for c in ready[:max(0, slots - len(running))]:
                 running[backend.submit(c)] = c
