@@ -14,6 +14,12 @@ Gaussian noise, seed 0 (as in the reference notes). "nav": a 2-agent navigation-
 steps; the peer-goal columns are missing (-99) in a third of the episodes each).
 Rows of (40, 300000) compare against the reference's per-test estimate for tigramite
 (4.4 h ParCorr, 17 h RobustParCorr), which was not run.
+
+"navigation paper": a real 2-agent navigation dataset (sigma = 0.99, the default expert) with
+the paper's settings (robust_parcorr, tau_min = tau_max = 1, pc_alpha 0.1, max_conds_py 3,
+max_conds_px 0, terminal frames kept with missing actions): ours at the paper's 315,700
+transitions on the 12-column discovery view and on all non-constant columns (the bar: <= 5 s
+per dataset), and ours vs tigramite side by side on its first 20 episodes (10,000 transitions).
 """
 
 from __future__ import annotations
@@ -88,9 +94,36 @@ def nav_data(n_episodes: int, seed: int = 0, steps: int = 100) -> list[np.ndarra
     return episodes
 
 
+NAV_PAPER = ROOT / "data" / "discovery" / "navigation" / "paper" / "full" / "seed0" / "train-sigma0.99.arrow"
+
+
+def nav_paper_episodes(view: bool, episodes: int | None = None) -> list[np.ndarray]:
+    """Episodes of the navigation paper-size dataset (collected once, then reused), as
+    [view or every non-constant column] arrays with terminal frames (actions missing)."""
+    sys.path.insert(0, str(ROOT))
+    from icwm_mj.collect.datasets import PROFILES, CollectSpec, collect_to
+    from icwm_mj.discovery.view import discovery_view
+    from icwm_mj.experts import load_expert
+
+    n = PROFILES["paper"].train_transitions("navigation", 2, "full")
+    spec = CollectSpec("navigation", "train", "full", None, 0.99, transitions=n, seed=0, batch=64)
+    ds = collect_to(NAV_PAPER, spec, load_expert("navigation", n_agents=2), progress=False)
+    eps, names = ds.pcmci_episodes(terminal=True)
+    if view:
+        v = discovery_view(ds.schema, ds.action_schema)
+        cols = [names.index(c) for c in v.names]
+    else:
+        flat = np.concatenate(eps)
+        cols = [k for k in range(flat.shape[1]) if np.unique(flat[flat[:, k] != -99.0, k]).size > 1]
+    eps = [e[:, cols] for e in eps]
+    return eps[:episodes] if episodes else eps
+
+
 def case_data(case: dict):
     if case["kind"] == "var":
         return var_data(case["N"], case["T"])
+    if case["kind"] == "navpaper":
+        return nav_paper_episodes(case["view"], case.get("episodes"))
     return nav_data(case["episodes"])
 
 
@@ -98,12 +131,13 @@ def child(args) -> None:
     """Run one discovery in this process and report wall time and peak memory as JSON."""
     case = json.loads(args.case)
     data = case_data(case)
-    flag = -99.0 if case["kind"] == "nav" else None
+    flag = -99.0 if case["kind"] in ("nav", "navpaper") else None
+    paper = dict(tau_min=1, max_conds_py=3, max_conds_px=0) if case["kind"] == "navpaper" else {}
     if args.child == "ours":
         sys.path.insert(0, str(ROOT))
         from icwm_mj.discovery import pcmciplus
         run = lambda: pcmciplus(data, tau_max=1, pc_alpha=0.1, ci_test=case["test"],  # noqa: E731
-                                missing_flag=flag, progress=False)
+                                missing_flag=flag, progress=False, **paper)
     else:
         from tigramite import data_processing as pp
         from tigramite.independence_tests.parcorr import ParCorr
@@ -116,7 +150,7 @@ def child(args) -> None:
             frame = pp.DataFrame(data, missing_flag=flag)
         test = {"parcorr": ParCorr, "robust_parcorr": RobustParCorr}[case["test"]]()
         pcmci = PCMCI(frame, test)
-        run = lambda: pcmci.run_pcmciplus(tau_max=1, pc_alpha=0.1)  # noqa: E731
+        run = lambda: pcmci.run_pcmciplus(tau_max=1, pc_alpha=0.1, **paper)  # noqa: E731
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
     res = run()
@@ -152,6 +186,10 @@ def ours(case: dict, out: str) -> dict:
 def label(case: dict) -> str:
     if case["kind"] == "var":
         return f"{case['test']} (N={case['N']}, T={case['T']})"
+    if case["kind"] == "navpaper":
+        cols = "12 view cols" if case["view"] else "all non-const cols"
+        size = f"{case['episodes']} episodes" if case.get("episodes") else "315,700 transitions"
+        return f"{case['test']} navigation paper settings, {cols}, {size}"
     return f"{case['test']} nav-2agent ({case['episodes']} episodes x 100, missing)"
 
 
@@ -163,7 +201,11 @@ def main() -> None:
     parser.add_argument("--out", help=argparse.SUPPRESS)
     parser.add_argument("--baseline-timeout", type=float, default=None,
                         help="seconds after which a tigramite run is abandoned")
+    parser.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.prepare:
+        nav_paper_episodes(True)
+        return
     if args.child:
         child(args)
         return
@@ -172,20 +214,27 @@ def main() -> None:
     if args.quick:
         side = [dict(kind="var", N=8, T=3000, test=t) for t in tests]
         side.append(dict(kind="nav", episodes=2, test="robust_parcorr"))
+        side.append(dict(kind="navpaper", view=True, episodes=4, test="robust_parcorr"))
         alone = [dict(kind="var", N=40, T=30000, test="parcorr")]
         alone.append(dict(kind="nav", episodes=30, test="robust_parcorr"))
     else:
         side = [dict(kind="var", N=n, T=t, test=ci) for n, t in ((12, 30000), (14, 84000),
                                                                  (40, 5000)) for ci in tests]
         side.append(dict(kind="nav", episodes=20, test="robust_parcorr"))
+        side += [dict(kind="navpaper", view=v, episodes=20, test="robust_parcorr") for v in (True, False)]
         alone = [dict(kind="var", N=40, T=300000, test=t) for t in tests]
         alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
+        alone += [dict(kind="navpaper", view=v, test="robust_parcorr") for v in (True, False)]
 
     rows, checks, ours_only = [], [], []
     header = f"{'case':58s} {'ours s':>9s} {'tigr. s':>9s} {'speed-up':>9s} " \
              f"{'ours MB':>8s} {'tigr. MB':>8s} {'same graph':>10s} {'max|dp|':>8s}"
     print(header, flush=True)
     print("-" * len(header))
+    if any(c["kind"] == "navpaper" for c in side + alone):
+        # collect the dataset once, before any timing, in its own process (a child inherits its
+        # parent's peak RSS across fork + exec, which would inflate every measurement)
+        subprocess.run([sys.executable, __file__, "--prepare"], check=True)
     with tempfile.TemporaryDirectory() as tmp:
         for case in side:
             a = ours(case, f"{tmp}/ours.npz")
@@ -221,7 +270,8 @@ def main() -> None:
                              "unit": "s"})
             else:
                 ours_only.append({"name": f"pcmciplus {name} wall", "ours": a["wall"],
-                                  "peak_mb": a["peak_mb"], "unit": "s"})
+                                  "peak_mb": a["peak_mb"], "unit": "s",
+                                  **({"meets_5s_bar": a["wall"] <= 5.0} if case["kind"] == "navpaper" else {})})
     print("peak RSS includes the interpreter and imports (tigramite's ~105 MB).")
     print(json.dumps({"rows": rows, "checks": checks, "ours_only": ours_only}))
 

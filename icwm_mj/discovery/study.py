@@ -94,6 +94,10 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
         raise KeyError(f"episodes lack discovery-view columns {absent}")
     cols = [pos[n] for n in view.names]
     eps = [np.asarray(e, dtype=np.float64)[:, cols] for e in episodes]
+    if settings.discretize:
+        from .view import discretize
+        eps = discretize(eps, view, cell=settings.cell, threshold_actions=settings.threshold_actions,
+                         missing=settings.missing_flag)
     flat = np.concatenate(eps, axis=0)
     keep = []
     for k in range(len(cols)):

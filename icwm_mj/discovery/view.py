@@ -28,6 +28,7 @@ static variables get p = 1 (Γ ≈ 0) in both roles.
 from __future__ import annotations
 
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +38,7 @@ from icwm_mj.envs.schema import Schema
 from .mask import LaggedMask, soft_mask
 
 __all__ = ["VIEW_TAGS", "DERIVED_TAGS", "DiscoveryView", "discovery_view", "expand_mask",
-           "expand_matrix"]
+           "expand_matrix", "discretize"]
 
 VIEW_TAGS = ("position", "velocity", "heading", "door", "controller")
 DERIVED_TAGS = ("goal", "lidar", "relative")
@@ -53,6 +54,7 @@ class DiscoveryView:
         derived: derived state variable -> the view variables it is computed from.
         static: state variables fixed by the layout.
         all_state: every state variable (the model's outputs), in schema order.
+        tags: view variable -> its schema tag (``action`` for actions).
     """
 
     state_names: tuple[str, ...]
@@ -60,6 +62,7 @@ class DiscoveryView:
     derived: dict[str, tuple[str, ...]]
     static: tuple[str, ...]
     all_state: tuple[str, ...]
+    tags: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -108,8 +111,53 @@ def discovery_view(schema: Schema, action_schema: Schema) -> DiscoveryView:
         missing = [s for s in src if s not in names]
         if missing or not src:
             raise ValueError(f"derived variable {d!r}: its sources {missing or src} are not in the view")
+    tags = {v.name: v.tag for v in schema if v.name in names}
+    tags.update({a: "action" for a in action_schema.names})
     return DiscoveryView(tuple(view), tuple(action_schema.names), derived, tuple(static),
-                         tuple(schema.names))
+                         tuple(schema.names), tags)
+
+
+def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: float,
+               threshold_actions: Sequence[str] = (), missing: float = -99.0) -> list[np.ndarray]:
+    """The discretized discovery view (for G²), as MiniGrid sees the scene: columns in
+    ``view.names`` order, integer levels, ``missing`` entries kept.
+
+    * position: the grid cell index ``floor(x / cell)``;
+    * heading (cos, sin): ``round(.)`` in {-1, 0, 1} (with both, one of 8 directions);
+    * velocity / controller: terciles of the observed values (slow back, ~still, forward);
+    * door: its state (0 closed, 1 open);
+    * action: ``u < -1/3``, middle, ``u > 1/3``; a threshold action (``interact``): ``u > 0``.
+    """
+    flat = np.concatenate(list(episodes), axis=0)
+    rules = []
+    for k, name in enumerate(view.names):
+        tag = view.tags.get(name)
+        label = name.rsplit(".", 1)[-1]
+        obs = flat[:, k][flat[:, k] != missing]
+        if tag == "position":
+            rules.append(lambda x: np.floor(x / cell))
+        elif tag == "heading":
+            rules.append(np.round)
+        elif tag in ("velocity", "controller"):
+            lo, hi = np.quantile(obs, [1 / 3, 2 / 3]) if obs.size else (0.0, 0.0)
+            rules.append(lambda x, lo=lo, hi=hi: np.digitize(x, [lo, hi]).astype(float))
+        elif tag == "door":
+            rules.append(lambda x: np.round(x))
+        elif tag == "action" and label in threshold_actions:
+            rules.append(lambda x: (x > 0).astype(float))
+        elif tag == "action":
+            rules.append(lambda x: np.digitize(x, [-1 / 3, 1 / 3]).astype(float))
+        else:
+            raise ValueError(f"discretize: no rule for {name!r} (tag {tag!r})")
+    out = []
+    for ep in episodes:
+        d = np.empty_like(ep, dtype=np.float64)
+        for k, rule in enumerate(rules):
+            x = ep[:, k]
+            miss = x == missing
+            d[:, k] = np.where(miss, missing, rule(np.where(miss, 0.0, x)))
+        out.append(d)
+    return out
 
 
 def expand_matrix(values: np.ndarray, view_inputs: Sequence[str], view_outputs: Sequence[str],

@@ -46,6 +46,7 @@ class DiscoverySettings:
         threshold_actions: action components that act through a threshold (``interact > 0``):
             the ground truth intervenes on them by switching them across it.
         kappa, eps: the soft mask Γ = σ(log(α / (p + ε)) / κ) (paper: κ = 1).
+        cell: grid cell size (m) of the discretized view's position levels.
         truth_resolution: the ground truth counts an edge in a state when a one-sd change of the
             input (or the switch of a discrete one) moves the output by at least this many sd of
             the output's one-step change; the paper's tolerance ε in std-div that sizes the
@@ -66,6 +67,7 @@ class DiscoverySettings:
     kappa: float = 1.0
     eps: float = 1e-12
     truth_resolution: float = 0.1
+    cell: float = 0.3
 
     def __post_init__(self) -> None:
         if self.ci_test not in ("robust_parcorr", "parcorr", "gsquared"):
@@ -97,7 +99,11 @@ class EnvSettings:
 SETTINGS: dict[str, EnvSettings] = {
     "navigation": EnvSettings("navigation", DiscoverySettings()),
     "give_way": EnvSettings("give_way", DiscoverySettings()),
-    "two_door": EnvSettings("two_door", DiscoverySettings(threshold_actions=("interact",), truth_resolution=0.5)),
+    # two_door: max_conds_px unlimited (measured, README "Discovery": SHD 27 -> 21 at σ = 0.99 and
+    # 203 -> 102 at σ = 0.01 on paper-size data); robust_parcorr on the continuous view (G² on the
+    # discretized view: higher AUROC at σ = 0.99 but 2.5x the SHD, and PC with G² takes minutes)
+    "two_door": EnvSettings("two_door", DiscoverySettings(threshold_actions=("interact",), truth_resolution=0.5,
+                                                          max_conds_px=None)),
 }
 
 
