@@ -16,7 +16,8 @@ ReLU, share_params=False) and its batch (64 worlds x 100 steps = 6,400 frames, 8
 minibatch 800). A frame is one step of one world (torchrl's ``tensordict.numel()``). CPU time is
 ``time.process_time``; the two loops are timed in alternating rounds and the median is reported.
 
-``python benchmarks/mappo.py [--iterations K] [--rounds R] [--json PATH]``; goal: ratio >= 3.
+``python benchmarks/mappo.py [--quick] [--iterations K] [--rounds R]``; goal: ratio >= 3. The last
+line is the JSON ``{"benchmark": "mappo", "rows": [{name, ours, baseline, ratio, unit}]}``.
 """
 
 from __future__ import annotations
@@ -131,10 +132,12 @@ def _rate(fn, iterations: int) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--iterations", type=int, default=2, help="iterations per timed round")
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--json", default=None, help="also write the result here")
+    p.add_argument("--quick", action="store_true", help="1 iteration x 3 rounds (about a minute)")
+    p.add_argument("--iterations", type=int, default=3, help="iterations per timed round")
+    p.add_argument("--rounds", type=int, default=5)
     a = p.parse_args(argv)
+    if a.quick:
+        a.iterations, a.rounds = 1, 3
     torch.set_num_threads(1)
     from icwm_mj.experts.mappo import PAPER
     cfg = PAPER["navigation"]
@@ -154,17 +157,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'loop':>10} {'frames per CPU-s':>18}   rounds")
     for k, v in med.items():
         print(f"{k:>10} {v:>18,.0f}   {', '.join(f'{x:,.0f}' for x in rates[k])}")
-    out = {"ours": med["ours"], "torchrl": med.get("torchrl"), "rounds": rates,
-           "config": {"worlds": cfg.worlds, "rollout_steps": cfg.rollout_steps, "epochs": cfg.epochs,
-                      "minibatch": cfg.minibatch, "cells": cfg.actor_cells, "depth": cfg.actor_depth}}
+    rows = []
     if "torchrl" in med:
-        out["ratio"] = med["ours"] / med["torchrl"]
-        print(f"ratio ours / torchrl reference: {out['ratio']:.2f}x (goal >= 3)")
+        ratio = med["ours"] / med["torchrl"]
+        print(f"ratio ours / torchrl reference: {ratio:.2f}x (goal >= 3)")
+        rows.append({"name": "MAPPO training navigation2 vs torchrl mappo_ippo (VMAS)", "ours": med["ours"],
+                     "baseline": med["torchrl"], "ratio": ratio, "unit": "frames/cpu-s"})
     else:
         print("torchrl reference skipped: vmas is not installed (pip install vmas)")
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(out, f, indent=2)
+    print(json.dumps({"benchmark": "mappo", "rows": rows}))
     return 0
 
 

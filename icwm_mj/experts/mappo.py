@@ -73,6 +73,7 @@ class MappoConfig:
     bc_steps: int = 500           # steps per world per BC round
     bc_epochs: int = 20           # passes over the aggregated BC data after each round
     critic_warmup: int = 0        # PPO iterations that train only the critic (after a BC warm start)
+    normalize_advantage: bool = False   # per-minibatch advantage standardisation (as the MAPPO reference code)
 
 
 PAPER: dict[str, MappoConfig] = {
@@ -130,6 +131,8 @@ class ActionHead(nn.Module):
         return loc, scale, out[..., 2 * c:]
 
     def _assemble(self, cont: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
+        if not self.bin:
+            return cont
         a = cont.new_empty((*cont.shape[:-1], self.action_dim))
         a[..., self.cont] = cont
         if self.bin:
@@ -140,9 +143,15 @@ class ActionHead(nn.Module):
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(pre, bits, env action, log-prob) of one sample per row."""
         loc, scale, logits = self.params(out)
-        pre = loc + scale * torch.randn(loc.shape, generator=generator)
-        bits = (torch.rand(logits.shape, generator=generator) < torch.sigmoid(logits)).to(out.dtype)
-        return pre, bits, self._assemble(torch.tanh(pre), bits), self.log_prob(out, pre, bits)
+        eps = torch.randn(loc.shape, generator=generator)
+        pre = loc + scale * eps
+        lp = (-0.5 * eps * eps - scale.log()).sum(-1) - 0.5 * np.log(2 * np.pi) * len(self.cont)
+        if self.bin:
+            bits = (torch.rand(logits.shape, generator=generator) < torch.sigmoid(logits)).to(out.dtype)
+            lp = lp - nn.functional.binary_cross_entropy_with_logits(logits, bits, reduction="none").sum(-1)
+        else:
+            bits = logits      # (..., 0)
+        return pre, bits, self._assemble(torch.tanh(pre), bits), lp
 
     def log_prob(self, out: torch.Tensor, pre: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
         """Log-density of (pre, bits) summed over action dimensions, without the tanh Jacobian
@@ -167,6 +176,24 @@ class ActionHead(nn.Module):
             p = torch.sigmoid(logits)
             ent = ent + nn.functional.binary_cross_entropy_with_logits(logits, p, reduction="none").sum(-1)
         return ent
+
+    def log_prob_entropy(self, out: torch.Tensor, pre: torch.Tensor, bits: torch.Tensor,
+                         generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`log_prob` and :meth:`entropy` from one pass over the parameters (the PPO loss)."""
+        loc, scale, logits = self.params(out)
+        log_scale = scale.log()
+        z = (pre - loc) / scale
+        half_log_2pi = 0.5 * np.log(2 * np.pi)
+        lp = (-0.5 * z * z - log_scale - half_log_2pi).sum(-1)
+        eps = torch.randn(loc.shape, generator=generator)
+        pre_r = loc + scale * eps
+        jac = 2.0 * (np.log(2.0) - pre_r - nn.functional.softplus(-2.0 * pre_r))
+        ent = (0.5 * eps * eps + log_scale + half_log_2pi + jac).sum(-1)
+        if self.bin:
+            lp = lp - nn.functional.binary_cross_entropy_with_logits(logits, bits, reduction="none").sum(-1)
+            p = torch.sigmoid(logits)
+            ent = ent + nn.functional.binary_cross_entropy_with_logits(logits, p, reduction="none").sum(-1)
+        return lp, ent
 
     def mode(self, out: torch.Tensor) -> torch.Tensor:
         """pi_exp: tanh(loc) on continuous dimensions, +-1 by the sign of the logit on binary ones."""
@@ -228,8 +255,8 @@ class StackedMLP(nn.Module):
         self.mlp = mlp
         self._layers: list = []
         for name, layer in mlp._empty_net.named_children():
-            if isinstance(layer, nn.Linear):
-                self._layers.append((name, True))
+            if isinstance(layer, nn.Linear):   # the Parameter objects (stable under load_state_dict)
+                self._layers.append(((mlp.params[name, "weight"], mlp.params[name, "bias"]), True))
             elif isinstance(layer, (nn.ReLU, nn.Tanh, nn.ELU, nn.LeakyReLU)):
                 self._layers.append((layer, False))
             else:
@@ -243,7 +270,7 @@ class StackedMLP(nn.Module):
             if not linear:
                 h = torch.relu_(h) if isinstance(layer, nn.ReLU) else layer(h)   # relu in place: no copy
                 continue
-            w, b = m.params[layer, "weight"], m.params[layer, "bias"]
+            w, b = layer
             if first and m.centralized:          # every agent's net reads the same joint input: one mm
                 flat = x.reshape(-1, n * x.shape[-1])
                 h = torch.addmm(b.reshape(-1), flat, w.reshape(-1, w.shape[-1]).t())
@@ -269,7 +296,8 @@ def deterministic_actions(actor: TensorDictModule, obs: torch.Tensor, dims: Dims
 
 def policy_bytes(cfg: MappoConfig, dims: Dims, actor: TensorDictModule) -> bytes:
     buf = io.BytesIO()
-    torch.save({"config": asdict(cfg), "dims": asdict(dims), "actor": actor.state_dict()}, buf)
+    state = {k: v.detach().clone() for k, v in actor.state_dict().items()}   # own storage (no flat-buffer views)
+    torch.save({"config": asdict(cfg), "dims": asdict(dims), "actor": state}, buf)
     return buf.getvalue()
 
 

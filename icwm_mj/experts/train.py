@@ -179,7 +179,19 @@ class Learner:
         # the torchrl MultiAgentMLPs hold the parameters; StackedMLP evaluates them (same function)
         self.mlp, self.vnet = StackedMLP(actor_mlp(self.actor)), StackedMLP(self.critic.module)
         self.head = ActionHead(dims)
-        self.params = list(actor_mlp(self.actor).parameters()) + list(self.critic.module.parameters())
+        # one flat buffer for every parameter and one for their gradients (the layers' tensors are
+        # views; autograd accumulates into the views), so Adam, the grad-norm clip and zeroing are
+        # one op each instead of one per tensor
+        params = list(actor_mlp(self.actor).parameters()) + list(self.critic.module.parameters())
+        self.flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for p in params]))
+        self.flat.grad = torch.zeros_like(self.flat)
+        off = 0
+        for p in params:
+            k = p.numel()
+            p.data = self.flat.data[off:off + k].view_as(p)
+            p.grad = self.flat.grad[off:off + k].view_as(p)
+            off += k
+        self.params = [self.flat]
         self.optim = torch.optim.Adam(self.params, lr=cfg.lr, fused=True)
         self.gen = torch.Generator().manual_seed(seed)
         T, B, n, d = cfg.rollout_steps, worlds.sim.B, dims.n_agents, dims.obs_dim
@@ -218,11 +230,13 @@ class Learner:
     def losses(self, mb: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(objective, critic, entropy) terms of ClipPPOLoss for one minibatch."""
         cfg = self.cfg
-        out = self.mlp(mb["obs"])
-        ratio = (self.head.log_prob(out, mb["pre"], mb["bits"]) - mb["logp"]).exp()
+        logp, ent = self.head.log_prob_entropy(self.mlp(mb["obs"]), mb["pre"], mb["bits"], self.gen)
+        ratio = (logp - mb["logp"]).exp()
         adv = mb["adv"]
+        if cfg.normalize_advantage:
+            adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
         objective = -torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon) * adv).mean()
-        entropy = -cfg.entropy_coeff * self.head.entropy(out, self.gen).mean()
+        entropy = -cfg.entropy_coeff * ent.mean()
         value = self.vnet(mb["obs"]).squeeze(-1)
         critic = cfg.value_coeff * nn.functional.smooth_l1_loss(value, mb["ret"])
         return objective, critic, entropy
@@ -231,18 +245,25 @@ class Learner:
         """``epochs`` passes of minibatch PPO; returns the mean (objective, critic, entropy)."""
         cfg = self.cfg
         N = data["obs"].shape[0]
+        # one (N, n, F) tensor: each epoch is one shuffle (gather), its minibatches are views
+        keys = ("obs", "pre", "bits", "logp", "adv", "ret")
+        cols = [data[k] if data[k].dim() == 3 else data[k][..., None] for k in keys]
+        widths = [c.shape[-1] for c in cols]
+        packed = torch.cat(cols, -1)
         terms = torch.zeros(3)
         steps = 0
         for _ in range(cfg.epochs):
-            perm = torch.randperm(N, generator=self.gen)
+            shuffled = packed[torch.randperm(N, generator=self.gen)]
             for i in range(N // cfg.minibatch):
-                idx = perm[i * cfg.minibatch:(i + 1) * cfg.minibatch]
-                mb = {k: v[idx] for k, v in data.items()}
+                parts = shuffled[i * cfg.minibatch:(i + 1) * cfg.minibatch].split(widths, -1)
+                mb = {k: (v if data[k].dim() == 3 else v[..., 0]) for k, v in zip(keys, parts)}
                 obj, crit, ent = self.losses(mb)
                 total = crit if critic_only else obj + crit + ent
-                self.optim.zero_grad(set_to_none=True)
+                self.flat.grad.zero_()
                 total.backward()
-                nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm, foreach=True)
+                norm = float(self.flat.grad.norm())     # clip_grad_norm_ on the one flat tensor
+                if norm > cfg.max_grad_norm:
+                    self.flat.grad.mul_(cfg.max_grad_norm / (norm + 1e-6))
                 self.optim.step()
                 terms += torch.stack([obj.detach(), crit.detach(), ent.detach()])
                 steps += 1
@@ -301,7 +322,7 @@ class Learner:
                 if binary:
                     loss = loss + nn.functional.binary_cross_entropy_with_logits(
                         logits, bits[idx], reduction="none").sum(-1).mean()
-                opt.zero_grad(set_to_none=True)
+                self.flat.grad.zero_()       # in place: the parameters' grads are views into it
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.mlp.parameters(), self.cfg.max_grad_norm, foreach=True)
                 opt.step()
@@ -375,6 +396,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     rows: list[dict] = []
     commands = [command]
     best: tuple[float, float] | None = None
+    best_at: dict = {}
     elapsed = 0.0
     if resume is not None:
         lrn.actor.load_state_dict(resume["actor"])
@@ -386,6 +408,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         rows, elapsed = resume["rows"], resume["seconds"]
         commands = resume.get("commands", ["(not recorded)"]) + commands
         best = tuple(resume["best"]) if resume["best"] is not None else None
+        best_at = resume.get("best_at", {})
     t0 = time.time() - elapsed
 
     def log(msg: str) -> None:
@@ -394,8 +417,9 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
 
     def save_state() -> None:
         blob = {"config": asdict(cfg), "env": [env, n_agents, obs], "iteration": iteration, "frames": done_frames,
-                "bc_frames": bc_frames, "actor": lrn.actor.state_dict(), "critic": lrn.critic.state_dict(),
-                "optim": lrn.optim.state_dict(), "rows": rows, "best": best, "seconds": time.time() - t0,
+                "bc_frames": bc_frames, "actor": {k: v.clone() for k, v in lrn.actor.state_dict().items()},
+                "critic": {k: v.clone() for k, v in lrn.critic.state_dict().items()},
+                "optim": lrn.optim.state_dict(), "rows": rows, "best": best, "best_at": best_at, "seconds": time.time() - t0,
                 "commands": commands}
         buf = io.BytesIO()
         torch.save(blob, buf)
@@ -411,6 +435,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         key = (s.success_rate, s.mean_return)
         if best is None or key > best:
             best = key
+            best_at.update(iteration=row["iteration"], phase=row["phase"], frames=row["frames"])
             atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, lrn.actor))
 
     if resume is None and cfg.bc_rounds > 0:
@@ -460,7 +485,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
                 "deterministic_action": "tanh(loc) of the TanhNormal (torchrl DETERMINISTIC sample); "
                                         "binary dims: +1 where the Bernoulli logit > 0, else -1",
                 "selection": {"best_success": best[0] if best else None, "best_return": best[1] if best else None,
-                              "episodes": cfg.eval_episodes, "seed": SELECT_SEED},
+                              "episodes": cfg.eval_episodes, "seed": SELECT_SEED, **best_at},
                 "training_seconds": round(time.time() - t0, 1), "command": command,
                 "commands": commands}
     write_manifest(out / "manifest.json", manifest)   # self-hashed (icwm_mj.io); MappoExpert.load verifies
@@ -494,6 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bc-steps", type=int, default=None)
     p.add_argument("--bc-epochs", type=int, default=None)
     p.add_argument("--critic-warmup", type=int, default=None, help="PPO iterations that train only the critic")
+    p.add_argument("--normalize-advantage", action="store_true", default=None,
+                   help="standardise advantages per minibatch (MAPPO reference code; torchrl's default is off)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     if a.env not in PAPER:
@@ -502,7 +529,8 @@ def main(argv: list[str] | None = None) -> int:
                                   minibatch=a.minibatch, eval_every=a.eval_every, lr=a.lr,
                                   eval_episodes=a.eval_episodes, shaping=a.shaping, bc_rounds=a.bc_rounds,
                                   bc_steps=a.bc_steps, bc_epochs=a.bc_epochs,
-                                  critic_warmup=a.critic_warmup).items() if v is not None}
+                                  critic_warmup=a.critic_warmup,
+                                  normalize_advantage=a.normalize_advantage).items() if v is not None}
     cfg = replace(PAPER[a.env], **over)
     if cfg.worlds * cfg.rollout_steps % cfg.minibatch:
         p.error(f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = {cfg.worlds * cfg.rollout_steps}")

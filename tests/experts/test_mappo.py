@@ -202,3 +202,33 @@ def test_two_door_expert_emits_binary_interact(tmp_path):
     assert a.shape == (5, 2, 3) and set(np.unique(a[..., 2])) <= {-1.0, 1.0}
     rows = list(csv.DictReader((out / "log.csv").read_text().splitlines()))
     assert [r["phase"] for r in rows] == ["bc", "ppo"]
+
+
+def test_log_prob_entropy_agrees_with_the_separate_methods():
+    from icwm_mj.experts.mappo import ActionHead, Dims
+    head = ActionHead(Dims(2, 5, 3, binary=(2,)))
+    g = torch.Generator().manual_seed(3)
+    out = torch.randn(50, 2, 5, generator=g)
+    pre, bits, _, _ = head.sample(out, g)
+    lp, ent = head.log_prob_entropy(out, pre, bits, torch.Generator().manual_seed(9))
+    torch.testing.assert_close(lp, head.log_prob(out, pre, bits))
+    torch.testing.assert_close(ent, head.entropy(out, torch.Generator().manual_seed(9)))
+
+
+def test_flat_parameter_buffer_receives_every_gradient():
+    """The trainer's parameters and grads are views into one flat buffer: a step must move the
+    torchrl modules' own parameters and every grad must land in the buffer."""
+    L = _learner()
+    params = list(L.mlp.mlp.parameters()) + list(L.critic.module.parameters())
+    before = [p.detach().clone() for p in params]
+    data = L.advantages(L.collect())
+    L.update(data)
+    base = L.flat.data.untyped_storage().data_ptr()
+    for p, b in zip(params, before):
+        assert p.untyped_storage().data_ptr() == base and p.grad.untyped_storage().data_ptr() == \
+            L.flat.grad.untyped_storage().data_ptr()
+        assert not torch.equal(p.detach(), b)                     # every tensor was updated
+    assert L.flat.grad.abs().sum() > 0
+    # the torchrl actor (what checkpoints and pi_exp use) sees the trained values
+    obs = data["obs"][:5]
+    torch.testing.assert_close(L.mlp(obs), L.mlp.mlp(obs))
