@@ -158,7 +158,7 @@ def report(out: Path = OUT) -> Path:
                 if not rs:
                     continue
 
-                def m(k):
+                def m(k, rs=rs):
                     v = [r[k] for r in rs if isinstance(r[k], float) and np.isfinite(r[k])]
                     return float(np.mean(v)) if v else float("nan")
                 lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {s:.2f} | {len(rs)} | {m('transitions'):.0f} | "
@@ -172,7 +172,7 @@ def report(out: Path = OUT) -> Path:
         for key in sorted({(r["env"], r["obs"], r["algorithm"]) for r in sp}):
             d = {r["metric"]: r for r in sp if (r["env"], r["obs"], r["algorithm"]) == key}
 
-            def c(k):
+            def c(k, d=d):
                 r = d.get(k)
                 return "–" if r is None else f"{_fmt(r['rho'], 2)} ({r['p']:.1g})"
             verdict = _verdict(d)

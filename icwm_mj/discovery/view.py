@@ -27,8 +27,8 @@ static variables get p = 1 (Γ ≈ 0) in both roles.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np

@@ -77,3 +77,23 @@ def test_static_variables_are_closed():
     k = full.inputs.index("door_red.x")
     assert (full.p_values[k] == 1).all() and (full.p_values[:, full.outputs.index("door_blue.y")] == 1).all()
     assert full.binary.sum() == len(v.names) * len(v.state_names)
+
+
+def test_discretized_two_door_view_is_minigrid_like():
+    from icwm_mj.discovery.view import discretize
+
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    rng = np.random.default_rng(1)
+    ep = rng.uniform(-1, 1, (50, len(v.names)))
+    ep[:, v.names.index("agent0.x")] = np.linspace(0.0, 3.9, 50)
+    ep[:, v.names.index("door_red.state")] = rng.integers(0, 2, 50)
+    ep[7, v.names.index("agent1.vx")] = -99.0
+    (d,) = discretize([ep], v, cell=0.3, threshold_actions=("interact",))
+    assert d[:, v.names.index("agent0.x")].max() == 13 and d[0, v.names.index("agent0.x")] == 0  # 13 x 0.3 m
+    assert set(np.unique(d[:, v.names.index("agent0.cos")])) <= {-1, 0, 1}
+    assert set(np.unique(d[:, v.names.index("agent0.interact")])) == {0, 1}
+    assert set(np.unique(d[:, v.names.index("agent0.turn")])) == {0, 1, 2}
+    vx = d[:, v.names.index("agent1.vx")]
+    assert vx[7] == -99.0 and set(np.unique(np.delete(vx, 7))) == {0, 1, 2}
+    assert np.array_equal(d[:, v.names.index("door_red.state")], ep[:, v.names.index("door_red.state")])
