@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
     ap.add_argument("--out", default="runs", help="cell store and outputs (storage every worker sees)")
     ap.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
+    ap.add_argument("--report-only", action="store_true",
+                    help="write the table, figures and report from the cells done so far; run nothing "
+                         "(safe while another invocation is still running)")
     ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
     ap.add_argument("--no-progress", action="store_true")
     return ap
@@ -83,14 +86,15 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
         else:
             nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
             last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], 0.0)], default=s["time"])
-            out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": True})
+            explicit = any(r["event"] == "killed" and r["id"] == s["id"] for r in log)
+            out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": explicit or i + 1 < len(order),
+                        "open": not explicit and i + 1 == len(order)})
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates, run_plan
-    from icwm_mj.sweep.results import build_rows, write_results
 
     overrides = {}
     if args.agents:
@@ -111,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.dry_run:
         return 0
+    if args.report_only:
+        from icwm_mj.sweep.executors import RunSummary
+
+        return _outputs(args, profile, root, out_dir, store, plan, RunSummary(), command, None)
     log_path = out_dir / "runs.jsonl"
     run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
     _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,
@@ -130,6 +138,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stop.set()
     print(f"[run] {summary.text()}")
+    status = _outputs(args, profile, root, out_dir, store, plan, summary, command, (log_path, run_id))
+    return 1 if summary.failed else status
+
+
+def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -> int:
+    """Results table, analyses, figures and report from the finished cells."""
+    from icwm_mj.sweep.results import build_rows, write_results
+
+    log_path = out_dir / "runs.jsonl"
     rows = build_rows(plan, store)
     ctx = None
     if args.analysis:
@@ -157,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     from icwm_mj.viz.sweep import all_figures
 
     figures = all_figures(pq_path, out_dir / "figures")
-    _append(log_path, {"event": "end", "id": run_id, "time": time.time(), "ran": len(summary.ran),
-                       "failed": len(summary.failed), "skipped": len(summary.skipped)})
+    if run is not None:
+        _append(log_path, {"event": "end", "id": run[1], "time": time.time(), "ran": len(summary.ran),
+                           "failed": len(summary.failed), "skipped": len(summary.skipped)})
     from icwm_mj.sweep.report import write_report
 
     report = write_report(out_dir / "report.md", plan=plan, store=store, results_path=pq_path, figures=figures,
@@ -166,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                           extra_sections=ctx.report_sections if ctx else ())
     print(f"[run] results: {pq_path} ({len(rows)} rows), {csv_path}")
     print(f"[run] report: {report}")
-    return 1 if summary.failed else 0
+    return 0
 
 
 if __name__ == "__main__":

@@ -214,7 +214,8 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
     wall = sum(x.get("wall_seconds", 0.0) for x in runs)
     complete = done_cells == total_cells
     per_run = ", ".join(f"{x.get('wall_seconds', 0) / 60:.1f} min" + (" (killed)" if x.get("killed") else "")
-                        for x in runs)
+                        + (" (still running or interrupted: no end record; counted to its last sign of life)"
+                           if x.get("open") else "") for x in runs)
     out = [f"# {p.env} — profile `{p.name}`", "",
            f"Command: `{command}`  ",
            f"Code: commit `{_git_commit()}`; {_versions()}  ",
@@ -224,7 +225,8 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
            "", "## Plan", "",
            f"σ ∈ {list(p.sigmas)} (+ σ = 0 for {', '.join(p.sigma0_models) or '—'}); observation {list(p.obs)}; "
            f"agents {list(p.agents)}; regimes " + ", ".join(
-               f"{g.name} ({g.transitions or 'paper: ' + g.collect_profile} transitions)" for g in p.regimes) +
+               f"{g.name} ({', '.join(sorted({str(c.tags['transitions']) for c in plan.select('dataset', kind='train', regime=g.name)}))}"
+               f" transitions per dataset)" for g in p.regimes) +
            f"; models {list(p.models)}; K = {p.seeds} seeds per ensemble; discovery {list(p.algorithms)} "
            f"(models get the {p.model_mask} mask); {p.epochs} epochs ({p.epochs_by_model}); evaluation sets "
            f"{list(p.eval_sets)} of {p.eval_episodes} episodes.", "",
