@@ -211,7 +211,8 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     root = Path(data_root) if data_root is not None else Path("data/discovery") / env / profile
     s = settings if settings is not None else settings_for(env).discovery
     rows: list[dict[str, Any]] = []
-    cells = [(o, sg, sd) for o in modes for sg in sigmas for sd in seeds]
+    # seeds outermost: an interrupted study still covers every σ and observation mode
+    cells = [(o, sg, sd) for sd in seeds for o in modes for sg in sigmas]
     bar = tqdm(total=len(cells) * len(algorithms), desc=f"sigma study {env}/{profile}", disable=not progress)
     truths, experts = {}, {}
     for obs, sigma, seed in cells:
