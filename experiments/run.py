@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="write the table, figures and report from the cells done so far; run nothing "
                          "(safe while another invocation is still running)")
     ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
+    ap.add_argument("--rates-from", nargs="*", default=[],
+                    help="other cell stores whose measured per-cell costs feed the --dry-run estimate")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -107,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     store = CellStore(root)
     t_plan = time.time()
     plan = build_plan(profile)
-    rates = measured_rates([root])
+    rates = measured_rates([root, *map(Path, args.rates_from)])
     text, info = describe(plan, store, rates, args.workers)
     command = "python -m experiments.run " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     print(f"[run] {args.env}/{args.profile}: {len(plan.cells)} cells ({plan.counts()}), planned in "
