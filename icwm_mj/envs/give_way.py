@@ -1,7 +1,7 @@
 """VMAS give_way on MuJoCo: two agents swap ends of a one-lane corridor with a passing bay.
 
 Geometry: ``icwm_mj.scenes.defaults.give_way`` (5.0 x 0.4 corridor, 0.4 x 0.48 bay). Physics as
-VMAS (``reference/environments.md`` §2, §3): r = 0.16, mass 1, dt = 0.05 in 5 Euler substeps, no
+VMAS (``docs/environments.md``, give_way and VMAS physics): r = 0.16, mass 1, dt = 0.05 in 5 Euler substeps, no
 drag, Coulomb-like linear friction 0.1, per-component velocity clamp 0.5. The action u in [-1, 1]^2
 is a desired velocity ``v_des = 0.5 u`` (VMAS's Box[-0.5, 0.5]^2, rescaled so every env shares the
 [-1, 1] action box), clamped to norm 0.5, zeroed below norm 0.08, and tracked by VMAS's PID

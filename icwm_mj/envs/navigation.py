@@ -1,6 +1,6 @@
 """VMAS navigation on MuJoCo: N holonomic spheres driving to their own goals.
 
-Physics as VMAS (``reference/environments.md`` §1, §3): sphere r = 0.1, mass 1, force actions in
+Physics as VMAS (``docs/environments.md``, navigation and VMAS physics): sphere r = 0.1, mass 1, force actions in
 [-1, 1]^2 clipped radially to norm 1, dt = 0.1 in 2 semi-implicit Euler substeps of 0.05 s, drag
 as ``v *= 0.75`` once per control step (reproduces VMAS free motion exactly), an arena bounded by
 walls so centres stay in [-1, 1]^2, goals as non-colliding mocap sites, 12 lidar rays of range

@@ -20,7 +20,7 @@ from icwm_mj.envs.core import Sim
 class SimTorchRLEnv(EnvBase):
     """A torchrl view of B worlds; float32 tensors on CPU."""
 
-    _has_frame_skip = True  # never wrap in FrameSkipTransform (stack.md pitfall)
+    _has_frame_skip = True  # else torchrl's metaclass silently wraps an env with frame_skip in FrameSkipTransform
 
     def __init__(self, sim: Sim):
         super().__init__(batch_size=torch.Size([sim.B]), device="cpu")

@@ -2,7 +2,7 @@
 
 Geometry: ``icwm_mj.scenes.defaults.two_door`` (three 3 x 4-cell rooms in a row on the paper's
 13 x 6 grid of 0.3 m cells; red door left<->middle, blue door middle<->right; both agents start in
-the left room). Rules as MiniGrid's ``RedBlueDoorEnv`` (``reference/environments.md`` §4):
+the left room). Rules as MiniGrid's ``RedBlueDoorEnv`` (``docs/environments.md``, two_door):
 
 * ``interact > 0`` toggles (open <-> closed) the nearest door within reach in front of the agent:
   the door's rectangle is within ``REACH`` of the agent's surface and the direction from the agent

@@ -54,7 +54,8 @@ def _check(env: str, n_agents: int | None, obs: str, kind: str) -> None:
 
 
 def default_kind(env: str, n_agents: int | None = None, obs: str = "full", root: Path | None = None) -> str:
-    """``mappo`` where a checkpoint exists whose manifest says it meets the issue's bar, else ``scripted``."""
+    """``mappo`` where a checkpoint exists whose manifest says it meets its env's quality bar
+    (``meets_bar``: its held-out success rate reached the env's bar), else ``scripted``."""
     _check(env, n_agents, obs, "default")
     manifest = read_manifest(env, n_agents, obs, root)
     return "mappo" if manifest is not None and manifest.get("meets_bar", False) else "scripted"

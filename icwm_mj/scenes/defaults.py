@@ -1,7 +1,7 @@
 """The default layout of each env, built from the original environments' parameters.
 
-Sources: ``reference/environments.md`` §1 (VMAS navigation), §2 (VMAS give_way corridor) and §4
-(MiniGrid RedBlueDoors, for two_door on the paper's 13 x 6 cell grid).
+Sources: ``docs/environments.md`` (VMAS navigation, the VMAS give_way corridor, and MiniGrid
+RedBlueDoors for two_door on the paper's 13 x 6 cell grid), with the original files and lines.
 Walls are boxes of thickness ``WALL`` whose inner faces sit where VMAS puts its zero-thickness
 line walls; walls touch at corners and never overlap.
 """

@@ -2,7 +2,7 @@
 validation loss has flattened out by the end of the default budget.
 
 The default suite runs a small version (4,000 expert-mixture transitions at σ = 0.5); the slow test
-the issue's size (20,000 transitions, as in ``python -m experiments.world_models``).
+runs the full size (20,000 transitions, as in ``python -m experiments.world_models``).
 """
 
 from __future__ import annotations
