@@ -157,7 +157,9 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
 
 # ---------------------------------------------------------------------- cost estimates
 DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2-core machine, niced)
-    "dataset": 4e-4, "truth": 2e-3, "discovery": 2e-4, "baseline": 3e-6, "evaluate": 1.0,
+    # dataset: seconds per transition at batch 64 (measured: give_way 0.44 ms, navigation MAPPO 0.93 ms,
+    # two_door scripted 0.34 ms)
+    "dataset": {"give_way": 4.4e-4, "navigation": 9.5e-4, "two_door": 3.5e-4}, "truth": 2e-3, "discovery": 2e-4, "baseline": 3e-6, "evaluate": 1.0,
     # model: seconds per (training row x epoch x member), K = 5 batched, batch 128, measured on give_way 30k
     "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5},
 }
@@ -200,7 +202,7 @@ def estimate(cell: Cell, rates: dict[str, float]) -> float:
         return rates[k] * units
     base = DEFAULT_RATES[cell.stage]
     if isinstance(base, dict):
-        base = base.get(cell.config["kind"], 2e-6)
+        base = base.get(cell.config["kind"] if cell.stage == "model" else cell.tags.get("env"), 1e-3)
     return base * units
 
 
