@@ -106,7 +106,8 @@ def main() -> None:
     args = ap.parse_args()
     seconds, rounds = (1.5, 3) if args.quick else (10.0, 7)
     rows = []
-    print(f"{'batch':>6} {'ours':>12} {'raw mj_step':>12} {'ours/raw':>9} {'vmas':>12} {'ours/vmas':>10}   (env-steps per CPU-s)")
+    print(f"{'batch':>6} {'ours':>12} {'raw mj_step':>12} {'ours/raw':>9} {'vmas':>12} {'ours/vmas':>10}"
+          "   (env-steps per CPU-s)")
     for batch in (1, 32, 256):
         steppers = {"ours": ours_stepper(batch), "raw": raw_stepper(batch)}
         vmas_step = vmas_stepper(batch)

@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
 from .mask import LaggedMask
 
 __all__ = [

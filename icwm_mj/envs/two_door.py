@@ -19,10 +19,11 @@ Action per agent ``(forward, turn, interact)`` in [-1, 1]: a force ``FORCE * for
 heading (recomputed every substep), a yaw torque ``TORQUE * turn``; drag ``v *= 0.75`` and
 ``omega *= 0.75`` once per control step (as navigation), so top speed is 0.4 m/s and top turn rate
 3 rad/s; contacts never turn an agent (frictionless spheres: the yaw is integrated from the motor
-torque alone, which also removes MuJoCo's round-off contact torque). dt = 0.1 in 4 Euler substeps. Doors are bodies on slide joints whose position is set
-kinematically each substep: a toggle slides the door by its length within one control step (so
-at every observed step a door is fully open or fully closed, the paper's s in {0, 1}). A closed
-door is a box geom that collides with agents, so it really blocks the gap.
+torque alone, which also removes MuJoCo's round-off contact torque). dt = 0.1 in 4 Euler substeps.
+Doors are bodies on slide joints whose position is set kinematically each substep: a toggle slides
+the door by its length within one control step (so at every observed step a door is fully open or
+fully closed, the paper's s in {0, 1}). A closed door is a box geom that collides with agents, so it
+really blocks the gap.
 
 ``transition = "wrap"`` (the Wrapped shift): the sides of every room are portals. After each
 substep an agent whose centre came within ``agent_radius + WRAP_EPS`` of a room side re-enters at

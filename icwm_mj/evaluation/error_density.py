@@ -27,8 +27,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from icwm_mj.evaluation.metrics import (MetricInputError, benjamini_hochberg, mmd_permutation_test,
-                                        normalized_error, zone_ratio_test)
+from icwm_mj.evaluation.metrics import (
+    MetricInputError,
+    benjamini_hochberg,
+    mmd_permutation_test,
+    normalized_error,
+    zone_ratio_test,
+)
 from icwm_mj.scenes.layout import Layout
 
 DYNAMIC_TAGS = ("position", "velocity")

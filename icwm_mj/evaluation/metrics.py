@@ -248,7 +248,8 @@ def benjamini_hochberg(p_values: np.ndarray, q: float = 0.05) -> tuple[np.ndarra
 
 def bootstrap_ci(values: np.ndarray, statistic: Callable[[np.ndarray], float] = np.median,
                  confidence: float = 0.95, n_resamples: int = 4000, seed: int = 0) -> tuple[float, float]:
-    """BCa bootstrap CI of ``statistic`` (called with an ``axis`` argument) over ``values (n,)`` (scipy.stats.bootstrap)."""
+    """BCa bootstrap CI of ``statistic`` (called with an ``axis`` argument) over ``values (n,)``
+    (scipy.stats.bootstrap)."""
     v = np.asarray(values, dtype=np.float64)
     if v.ndim != 1 or v.size < 2:
         raise MetricInputError(f"values: expected >= 2 values in a 1-D array, got shape {v.shape}")

@@ -5,8 +5,9 @@
     ŝ_{t+1} = MLP^(3)(z_{t+1})                                                (decoder)
 
 z_t has one coordinate per state variable (d_z = d_s) and z_{t+1} one per predicted (physical)
-output, so the mask's state block can be injected: with the input gate ``z ⊙ γ_s`` (γ_s = the mask's state entries, paper), with the matrix
-gate the weights are masked, ``W_z ⊙ Γ_ss`` and ``W_a ⊙ Γ_as``. The loss is the negative ELBO
+output, so the mask's state block can be injected: with the input gate ``z ⊙ γ_s`` (γ_s = the
+mask's state entries, paper), with the matrix gate the weights are masked, ``W_z ⊙ Γ_ss`` and
+``W_a ⊙ Γ_as``. The loss is the negative ELBO
 ``Σ_d (Δ̂ - Δ)² + β KL(q || N(0, I))`` on the standardized residual targets (the validation score is
 the same loss on the deterministic path). ``predict`` is the deterministic
 path (z = μ, ε = 0); :meth:`CVAE.sample` draws from the latent posterior for uncertainty summaries.

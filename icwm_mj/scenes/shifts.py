@@ -172,8 +172,8 @@ def widen_bay(layout: Layout, factor: float = 5.0, bay: int = 1, name: str = "ea
     """Widen room ``rooms[bay]`` (give_way's passing bay) ``factor``-fold along x about its centre.
 
     The bay scales; the walls that flank it (the thinnest wall touching its west side gives the
-    thickness) move outwards with it, keeping their thickness; walls ending at the bay's x-sides (the corridor ceilings) are cut
-    back to the new opening. Everything further out is unchanged.
+    thickness) move outwards with it, keeping their thickness; walls ending at the bay's x-sides (the
+    corridor ceilings) are cut back to the new opening. Everything further out is unchanged.
     """
     if not factor > 0:
         raise ValueError(f"factor must be > 0, got {factor!r}")

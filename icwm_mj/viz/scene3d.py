@@ -172,7 +172,8 @@ def scene_geometry(model: mujoco.MjModel) -> SceneGeometry:
            for b in walls + [d.box for d in doors]]
     if pts:
         allp = np.concatenate(pts)
-        extent = ((float(allp[:, 0].min()), float(allp[:, 1].min())), (float(allp[:, 0].max()), float(allp[:, 1].max())))
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        extent = ((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])))
     else:
         extent = ((-1.0, -1.0), (1.0, 1.0))
     return SceneGeometry(model.names[:model.names.index(b"\0")].decode() if model.names else "scene",
@@ -248,11 +249,12 @@ class SceneDrawer:
     poses it with :meth:`update`. ``ghost=True`` draws translucent agents only (a prediction)."""
 
     def __init__(self, scene, geom: SceneGeometry, *, prefix: str = "/scene", ghost: bool = False,
-                 trail: int = 0, floor: bool = True):
+                 trail: int = 0, floor: bool = True, agents: bool = True):
         self.scene, self.geom, self.prefix, self.ghost = scene, geom, prefix, ghost
         self.trail_len = trail
         self._trails: dict[int, list[tuple[float, float]]] = {a.index: [] for a in geom.agents}
         self.agents, self.doors, self.goals, self.lidar, self.trails = {}, {}, {}, {}, {}
+        self._parts: dict[int, list] = {}
         p = prefix
         if not ghost:
             if floor:
@@ -272,14 +274,18 @@ class SceneDrawer:
                     f"{p}/goals/{g.index}", radius=g.radius, height=0.004, color=g.color, opacity=max(g.opacity, 0.6),
                     position=(*g.position, 0.003))                   # viser's cylinder axis is z
         for a in geom.agents:
+            if not agents:
+                continue
             frame = scene.add_frame(f"{p}/agents/{a.index}", show_axes=False, position=(0.0, 0.0, a.z))
-            scene.add_icosphere(f"{p}/agents/{a.index}/body", radius=a.radius, color=a.color,
-                                opacity=0.35 if ghost else None, subdivisions=3)
+            parts = [scene.add_icosphere(f"{p}/agents/{a.index}/body", radius=a.radius, color=a.color,
+                                         opacity=0.35 if ghost else None, subdivisions=3)]
             if a.heading:
-                scene.add_box(f"{p}/agents/{a.index}/nose", color=(25, 25, 25), opacity=0.35 if ghost else None,
-                              dimensions=(0.6 * a.radius, 0.3 * a.radius, 0.3 * a.radius),
-                              position=(0.9 * a.radius, 0.0, 0.6 * a.radius))
+                parts.append(scene.add_box(f"{p}/agents/{a.index}/nose", color=(25, 25, 25),
+                                           opacity=0.35 if ghost else None,
+                                           dimensions=(0.6 * a.radius, 0.3 * a.radius, 0.3 * a.radius),
+                                           position=(0.9 * a.radius, 0.0, 0.6 * a.radius)))
             self.agents[a.index] = frame
+            self._parts[a.index] = parts
             if trail and not ghost:
                 self.trails[a.index] = None
 
@@ -287,9 +293,13 @@ class SceneDrawer:
         """Pose everything from ``state`` (names -> values)."""
         p = self.prefix
         for a in self.geom.agents:
+            if a.index not in self.agents:
+                continue
             pose = agent_pose(state, a.index)
             frame = self.agents[a.index]
             frame.visible = pose is not None
+            for part in self._parts[a.index]:       # the client does not hide a frame's children
+                part.visible = pose is not None
             if pose is None:
                 continue
             frame.position = (pose[0], pose[1], a.z)

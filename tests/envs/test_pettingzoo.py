@@ -31,7 +31,7 @@ def test_missing_and_misspelled_agents_are_errors():
 def test_stepping_after_truncation_is_an_error():
     env = pettingzoo_env("give_way", seed=0)
     env.reset(seed=0)
-    for t in range(500):
+    for _ in range(500):
         *_, trunc, _ = env.step(_zero(env))
     assert all(trunc.values()) and env.agents == [] and env.sim.t[0] == 500
     with pytest.raises(RuntimeError, match="reset"):

@@ -14,7 +14,7 @@ def test_lidar_equals_mujoco_rays_against_other_agents():
     data = mujoco.MjData(m)
     rng = np.random.default_rng(1)
     checked_hits = 0
-    for trial in range(25):
+    for _ in range(25):
         pos = rng.uniform(-0.5, 0.5, (4, 2))
         for i in range(4):
             sim.place(i, position=pos[i], velocity=[0, 0])

@@ -145,7 +145,7 @@ def test_a_scripted_agent_opens_red_then_blue_in_time():
     plan = [("go", (1.05, RED_Y)), ("face", (1.35, RED_Y)), ("go", (1.65, RED_Y)),
             ("go", (2.22, BLUE_Y)), ("face", (2.55, BLUE_Y))]
     stage = 0
-    for t in range(300):
+    for t in range(300):  # noqa: B007 (t is read after the loop)
         a, done = scripted_agent0(sim, plan, stage)
         stage += done
         r = sim.step(np.array([[a, [0, 0, 0]]]))

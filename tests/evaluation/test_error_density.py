@@ -8,8 +8,16 @@ import pytest
 from icwm_mj.collect.probes import ProbeSpec, collect_probe
 from icwm_mj.evaluation.baselines import persistence
 from icwm_mj.evaluation.error_density import (
-    ProbeGrid, cell_errors, dynamic_dims, error_map, flag_cells, give_way_regions, interaction_zone, merged_cells,
-    summarize_maps, zone_statistics,
+    ProbeGrid,
+    cell_errors,
+    dynamic_dims,
+    error_map,
+    flag_cells,
+    give_way_regions,
+    interaction_zone,
+    merged_cells,
+    summarize_maps,
+    zone_statistics,
 )
 from icwm_mj.evaluation.metrics import MetricInputError
 from icwm_mj.scenes.defaults import default_layout

@@ -7,8 +7,14 @@ import pytest
 
 from icwm_mj.evaluation.error_density import ErrorMap, ProbeGrid, give_way_regions
 from icwm_mj.evaluation.layout_shift import (
-    delta_surface, generalization_ratios, match_cells, novel_cell_summary, region_medians, to_source_map,
-    training_speed_by_region, velocity_split,
+    delta_surface,
+    generalization_ratios,
+    match_cells,
+    novel_cell_summary,
+    region_medians,
+    to_source_map,
+    training_speed_by_region,
+    velocity_split,
 )
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.shifts import SHIFTS
@@ -65,7 +71,8 @@ def test_region_medians_and_velocity_split_sign():
     ricwm = np.array([1.0, 1, 1, 1, 0.1, 0.1, 0.01, 0.01])
     icwm = np.ones(8)
     d = velocity_split(ricwm, icwm, regions)
-    assert d["wall"] == pytest.approx(0.0) and d["connector"] == pytest.approx(-1.0) and d["notch"] == pytest.approx(-2.0)
+    assert d["wall"] == pytest.approx(0.0) and d["connector"] == pytest.approx(-1.0)
+    assert d["notch"] == pytest.approx(-2.0)
     assert region_medians(icwm, regions)["notch"] == 1.0
 
 

@@ -7,9 +7,25 @@ import pytest
 from scipy import stats
 
 from icwm_mj.evaluation import (
-    MetricInputError, benjamini_hochberg, bootstrap_ci, delta_variance, err_dyn, err_pos, interval_coverage,
-    kde_density, kde_tv_distance, log_ratio_summary, median_heuristic_gamma, mmd2_unbiased,
-    mmd_permutation_test, mse, normalized_error, policy_invariance_gap, rse, target_variance, zone_ratio_test,
+    MetricInputError,
+    benjamini_hochberg,
+    bootstrap_ci,
+    delta_variance,
+    err_dyn,
+    err_pos,
+    interval_coverage,
+    kde_density,
+    kde_tv_distance,
+    log_ratio_summary,
+    median_heuristic_gamma,
+    mmd2_unbiased,
+    mmd_permutation_test,
+    mse,
+    normalized_error,
+    policy_invariance_gap,
+    rse,
+    target_variance,
+    zone_ratio_test,
 )
 
 # ---- toy study 1: validating Δ_variance (linear system s' = A s + ε, two-agent navigation) ---------
@@ -203,7 +219,8 @@ def test_summaries_use_scipy() -> None:
     assert lo < 2.0 < hi and hi - lo < 0.4
     src = rng.uniform(0.5, 1.5, size=40)
     summary = log_ratio_summary(3.0 * src * np.exp(0.1 * rng.normal(size=40)), src, n_resamples=1000)
-    assert summary.median_ratio == pytest.approx(3.0, rel=0.1) and summary.ci_low < summary.median_ratio < summary.ci_high
+    assert summary.median_ratio == pytest.approx(3.0, rel=0.1)
+    assert summary.ci_low < summary.median_ratio < summary.ci_high
     assert summary.wilcoxon_p < 1e-6 and summary.n == 40
     inside, outside = rng.exponential(2.0, 60), rng.exponential(1.0, 60)
     zone = zone_ratio_test(inside, outside)

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from icwm_mj.evaluation.structure import (
-    cell_paired_ratio, matched_pairs, partial_spearman, placebo_test, pooled_spearman, sigma_conditioning,
+    cell_paired_ratio,
+    matched_pairs,
+    partial_spearman,
+    placebo_test,
+    pooled_spearman,
+    sigma_conditioning,
     within_cell_spearman,
 )
 
@@ -18,8 +23,9 @@ def _confounded(n=300, seed=0):
     for k in range(n):
         s = rng.choice([0.01, 0.25, 0.5, 0.75, 0.99])
         arch = ["awm", "icwm", "ricwm"][k % 3]
-        rows.append({"env": "give_way", "obs": "full", "sigma": s, "arch": arch, "seed": k // 3, "eval_set": "adversarial",
-                     "graph_error": 1 - s + 0.1 * rng.normal(), "ood_error": np.exp(-s + 0.1 * rng.normal())})
+        rows.append({"env": "give_way", "obs": "full", "sigma": s, "arch": arch, "seed": k // 3,
+                     "eval_set": "adversarial", "graph_error": 1 - s + 0.1 * rng.normal(),
+                     "ood_error": np.exp(-s + 0.1 * rng.normal())})
     return rows
 
 

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from icwm_mj.evaluation.metrics import MetricInputError
-from icwm_mj.evaluation.uncertainty import Fit, inflated_share, inflation_vs_sigma, most_inflated, sorted_profile, width_table
+from icwm_mj.evaluation.uncertainty import (
+    Fit,
+    inflated_share,
+    inflation_vs_sigma,
+    most_inflated,
+    sorted_profile,
+    width_table,
+)
 
 DIMS = tuple(f"d{i}" for i in range(10))
 

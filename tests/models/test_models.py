@@ -9,8 +9,16 @@ import pytest
 
 from icwm_mj.evaluation import mse
 from icwm_mj.models import (
-    MODEL_KINDS, CheckpointError, ConfigError, DatasetError, MaskError, ModelConfig, NotFittedError,
-    TrainConfig, load_model, make_model,
+    MODEL_KINDS,
+    CheckpointError,
+    ConfigError,
+    DatasetError,
+    MaskError,
+    ModelConfig,
+    NotFittedError,
+    TrainConfig,
+    load_model,
+    make_model,
 )
 
 FAST = TrainConfig(epochs=4, batch_size=64, progress=False, seed=3)

@@ -6,7 +6,12 @@ import numpy as np
 
 from icwm_mj.evaluation import mse
 from icwm_mj.models import (
-    ModelConfig, TrainConfig, Transitions, capacity_matched_width, make_model, mlp_params,
+    ModelConfig,
+    TrainConfig,
+    Transitions,
+    capacity_matched_width,
+    make_model,
+    mlp_params,
 )
 
 FAST = TrainConfig(epochs=15, batch_size=64, progress=False, seed=0, patience=None)

@@ -17,8 +17,15 @@ from hypothesis import strategies as st
 
 from icwm_mj.envs import make
 from icwm_mj.scenes.defaults import default_layout, navigation
-from icwm_mj.scenes.layout import (ENV_AGENTS, Layout, LayoutError, Rect, capacity_shortfall, draw_separated,
-                                   min_separation)
+from icwm_mj.scenes.layout import (
+    ENV_AGENTS,
+    Layout,
+    LayoutError,
+    Rect,
+    capacity_shortfall,
+    draw_separated,
+    min_separation,
+)
 
 FAST = 5.0   # seconds: no bad input may take longer than this to be refused
 
@@ -232,7 +239,8 @@ def specs(draw) -> dict:
             d["agent_radius"] = draw(st.one_of(st.floats(0.02, 0.3), st.floats(0.02, 0.3),
                                                st.sampled_from([1e-12, 0.0, -0.1, 1e6, float("nan")])))
         elif op == "spawn":
-            k = draw(st.sampled_from([1, d["n_agents"] if isinstance(d["n_agents"], int) and 0 < d["n_agents"] < 20 else 1]))
+            n = d["n_agents"]
+            k = draw(st.sampled_from([1, n if isinstance(n, int) and 0 < n < 20 else 1]))
             d["spawn"] = [_rect(draw, *span) for _ in range(k)]
         elif op == "goals" and env != "two_door":
             n = d["n_agents"] if isinstance(d["n_agents"], int) and 0 < d["n_agents"] < 20 else 2
@@ -274,7 +282,8 @@ def test_every_spec_builds_and_steps_in_free_space_or_is_refused_in_seconds(spec
             for i in range(n):
                 x, y = pos[b, i]
                 region = lay.spawn[i if len(lay.spawn) == n else 0]
-                assert region.lo[0] - 1e-9 <= x <= region.hi[0] + 1e-9 and region.lo[1] - 1e-9 <= y <= region.hi[1] + 1e-9
+                assert region.lo[0] - 1e-9 <= x <= region.hi[0] + 1e-9
+                assert region.lo[1] - 1e-9 <= y <= region.hi[1] + 1e-9
                 assert lay.wall_clearance(x, y) >= r - 1e-9
             gaps = np.hypot(*(pos[b, :, None] - pos[b, None]).transpose(2, 0, 1))
             assert np.all(gaps[~np.eye(n, dtype=bool)] >= sep - 1e-9)
