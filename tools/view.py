@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="error-density replay over these grid-probe datasets (one per pinned agent)")
     p.add_argument("--maps", action="append", default=[], metavar="[SIGMA=]FOLDER",
                    help="with --density: an error-map cell of experiments.analyses (maps.npz), repeatable")
+    p.add_argument("--gallery", type=Path, metavar="DIR",
+                   help="write the README pictures (a two_door episode, a give_way error density) to DIR")
     p.add_argument("--permutations", type=int, default=200,
                    help="with --density --model: MMD permutations per cell for the BH flags (0: no flags)")
     return p
@@ -90,7 +92,71 @@ def _serve(server, what: str) -> int:
     return code
 
 
+def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitions: int = 20000,
+            epochs: int = 30) -> list[Path]:
+    """The README pictures: a two_door episode (scripted expert, seed 0; its last frame) and a
+    give_way error-density replay (AWM, the dense world model, trained per σ on ``transitions``
+    collected at that σ; paper-resolution probes, 100 per cell), one headless-Chromium shot per σ
+    stacked into one PNG. The data, models and HTML files go to ``out/view-gallery/``
+    (git-ignored); only the PNGs to ``out``."""
+    import numpy as np
+    import torch
+    from PIL import Image
+
+    from icwm_mj.collect.datasets import CollectSpec, collect_to
+    from icwm_mj.collect.probes import collect_probes
+    from icwm_mj.experts import load_expert
+    from icwm_mj.io import atomic_write_bytes
+    from icwm_mj.models import AWM, ModelConfig, TrainConfig
+    from icwm_mj.viz.density import load_models, load_probes, maps_from_models, record_density
+    from icwm_mj.viz.replay import load_source, record_replay
+    from icwm_mj.viz.screenshot import screenshot
+
+    torch.set_num_threads(1)
+    work = Path("out/view-gallery")
+    paths = []
+    ds = work / "two_door_episode.arrow"
+    collect_to(ds, CollectSpec("two_door", kind="biased_optimal", episodes=1, batch=1),
+               load_expert("two_door", kind="scripted"), progress=False)
+    source = load_source(ds)
+    record_replay(source, html_out=work / "two_door_episode.html", trail=200)
+    shot = record_replay(source, html_out=work / "two_door_episode_end.html", trail=200, hold_s=60.0)["html"]
+    wait = source.episode(0).steps / 10.0 + 8.0               # past the last step, into the hold
+    paths.append(screenshot(shot.resolve().as_uri(), out / "two_door_episode.png", wait_s=wait))
+    specs = []
+    for sigma in sigmas:
+        data = collect_to(work / f"give_way_sigma{sigma}.arrow", CollectSpec("give_way", sigma=sigma,
+                          transitions=transitions, batch=32), load_expert("give_way"), progress=False)
+        folder = work / f"give_way_awm_sigma{sigma}"
+        if not (folder / "manifest.json").exists():
+            tr = data.transitions()
+            AWM(ModelConfig(n_agents=2), TrainConfig(epochs=epochs, seed=0, progress=False, device="cpu")
+                ).fit(tr, tr).save(folder)
+        specs.append(f"{sigma}={folder}")
+    layout, probes = load_probes(collect_probes("give_way", work / "give_way_probes", progress=False))
+    maps = maps_from_models(probes, load_models(specs))
+    record_density(layout, maps, html_out=work / "give_way_density.html", seconds_per_frame=2.0)
+    rows = []
+    for k, m in enumerate(maps):        # one still per σ (same colour scale: the other maps ride along hidden)
+        html = record_density(layout, maps[k:] + maps[:k], html_out=work / f"give_way_density_{k}.html",
+                              seconds_per_frame=60.0)["html"]
+        png = screenshot(html.resolve().as_uri(), work / f"give_way_density_{k}.png", wait_s=10.0)
+        img = np.asarray(Image.open(png).convert("RGB"))
+        ink = np.nonzero((img < 235).any(axis=2)[:660].any(axis=1))[0]   # rows with content, above the bar
+        rows.append(img[max(ink[0] - 8, 0):ink[-1] + 8])
+    import io
+
+    buf = io.BytesIO()
+    Image.fromarray(np.concatenate(rows)).save(buf, format="PNG", optimize=True)
+    paths.append(atomic_write_bytes(out / "give_way_density.png", buf.getvalue()))
+    return paths
+
+
 def run(args) -> int:
+    if args.gallery is not None:
+        for path in gallery(args.gallery):
+            print(path)
+        return 0
     _check_outputs(args)
     headless = args.record is not None or args.html is not None
     if args.density:

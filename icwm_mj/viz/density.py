@@ -175,7 +175,7 @@ def zone_outline(centres: np.ndarray, zone: np.ndarray, resolution: float) -> np
 
 
 def _cell_outlines(m: DensityMap, z: float) -> np.ndarray:
-    h = m.resolution / 2 * 0.9
+    h = m.resolution / 2 * 0.8
     segs = []
     for x, y in m.centres[m.flagged]:
         c = [(x - h, y - h), (x + h, y - h), (x + h, y + h), (x - h, y + h), (x - h, y - h)]
@@ -202,8 +202,8 @@ class DensityScene:
         geom = scene_geometry(_layout_model(layout))
         set_camera(server, geom, tilt=0.08)
         scene = server.scene
-        self.drawer = SceneDrawer(scene, geom, prefix="/scene")
-        self.drawer.update({})                      # no agents; doors closed, as in the probes
+        self.drawer = SceneDrawer(scene, geom, prefix="/scene", agents=False)
+        self.drawer.update({})                      # doors closed, as in the probes
         for k, p in enumerate(maps[0].pins):
             scene.add_icosphere(f"/pins/{k}", radius=layout.agent_radius, color=PIN_COLOR,
                                 position=(float(p[0]), float(p[1]), layout.agent_radius))
@@ -223,7 +223,8 @@ class DensityScene:
                                                format="png", position=center, cast_shadow=False,
                                                receive_shadow=False, visible=k == 0))
             outl = _cell_outlines(m, 0.012)
-            self.flags.append(scene.add_line_segments(f"/flagged/{k}", outl, colors=FLAG_COLOR, thickness=0.008,
+            self.flags.append(scene.add_line_segments(f"/flagged/{k}", outl, colors=FLAG_COLOR,
+                                                      thickness=0.06 * m.resolution,
                                                       visible=k == 0) if len(outl) else None)
         (x0, y0), (_, y1) = geom.extent
         self.maps, self.title = list(maps), title

@@ -460,9 +460,10 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
 # ---------------------------------------------------------------------------- headless recording
 def record_replay(source: Source, *, viser_out: str | Path | None = None, html_out: str | Path | None = None,
                   episode: int = 0, fps: float = 10.0, trail: int = 30, max_steps: int | None = None,
-                  dark_mode: bool = False) -> dict[str, Path]:
+                  dark_mode: bool = False, hold_s: float = 0.0) -> dict[str, Path]:
     """Write episode ``episode`` of ``source`` as a ``.viser`` recording and/or self-contained
-    HTML (one frame per step, ``1 / fps`` s apart; at most ``max_steps`` steps). Returns the paths."""
+    HTML (one frame per step, ``1 / fps`` s apart; at most ``max_steps`` steps; the last frame
+    held ``hold_s`` s more). Returns the paths."""
     if viser_out is None and html_out is None:
         raise ViewError("nothing to write: give a .viser and/or an .html path")
     ep = source.episode(episode)
@@ -487,7 +488,7 @@ def record_replay(source: Source, *, viser_out: str | Path | None = None, html_o
                 pred.update(dict(zip(source.state_names, ep.predictions[t - 1].tolist())))
             label.text = frame_label(source, episode, t)
         for s in serializers:
-            s.insert_sleep(1.0 / fps)
+            s.insert_sleep(1.0 / fps + max(hold_s, 0.0))
         out = {}
         k = 0
         if viser_out is not None:

@@ -49,8 +49,17 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _pixels(png: bytes):
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=np.float32)
+
+
 async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int, pause: bool,
-                   settle_s: float) -> bytes:
+                   settle_s: float, max_shots: int = 30) -> bytes:
     import websockets
 
     async with websockets.connect(ws_url, max_size=64 * 1024 * 1024) as ws:
@@ -77,18 +86,27 @@ async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int
             await asyncio.sleep(settle_s)
         await call("Runtime.evaluate", expression=HIDE_NOTICES)
         await asyncio.sleep(0.5)
-        shot = await call("Page.captureScreenshot", format="png")
-        return base64.b64decode(shot["data"])
+        # the software renderer may still be fading the scene in: shoot until two shots agree
+        prev, png = None, b""
+        for _ in range(max_shots):
+            png = base64.b64decode((await call("Page.captureScreenshot", format="png"))["data"])
+            now = _pixels(png)
+            if prev is not None and now.shape == prev.shape and float(abs(now - prev).mean()) < 0.2:
+                break
+            prev = now
+            await asyncio.sleep(2.0)
+        return png
 
 
 def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 720, wait_s: float = 12.0,
-               pause: bool = True, settle_s: float = 4.0, timeout_s: float = 120.0) -> Path:
+               pause: bool = True, settle_s: float = 3.0, timeout_s: float = 180.0) -> Path:
     """Open ``url`` (``file://`` or loopback ``http://``) in headless Chromium and write a PNG to ``out``.
 
     After ``wait_s`` s a recording's playback is paused (``pause``) and the page gets ``settle_s``
     s more: under SwiftShader the scene's React-drawn nodes (lines, labels) lag the pose updates
     of a playing recording by several frames, so a shot of a playing replay would show agents
-    ahead of their trails."""
+    ahead of their trails. Then it shoots every 2 s until two consecutive shots agree (the
+    software renderer fades a scene in over many frames) or 30 shots were taken."""
     binary = chromium()
     if binary is None:
         raise RuntimeError("no chromium binary (Debian: apt-get install chromium)")

@@ -164,3 +164,19 @@ def test_a_bad_source_is_a_clear_error(tmp_path, two_door):
     (tmp_path / "bad.viser").write_bytes(b"not a recording at all")
     with pytest.raises(ViewError, match="recording"):
         load_source(tmp_path / "bad.viser")
+
+
+def test_a_recording_is_served_with_the_viser_client_on_loopback(two_door, tmp_path):
+    from icwm_mj.viz.replay import RecordingServer
+
+    rec = record_replay(load_source(two_door), viser_out=tmp_path / "r.viser", max_steps=3)["viser"]
+    server = RecordingServer(rec, port=0)
+    try:
+        assert server.url.startswith(f"http://127.0.0.1:{server.port}/?playbackPath=")
+        with urllib.request.urlopen(f"http://127.0.0.1:{server.port}/recording.viser", timeout=5) as r:
+            assert r.read() == rec.read_bytes()
+        with urllib.request.urlopen(server.url, timeout=5) as r:
+            assert b"<html" in r.read(2000).lower()
+    finally:
+        server.close()
+    assert len(read_recording(rec)["messages"]) > 0
