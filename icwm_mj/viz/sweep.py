@@ -41,6 +41,7 @@ AGENT_MARKER = {2: "o", 3: "s", 4: "^"}
 def _save(fig, folder: Path, name: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     png = folder / f"{name}.png"
+    fig.tight_layout()
     fig.savefig(png, dpi=130, bbox_inches="tight")
     fig.savefig(folder / f"{name}.pdf", bbox_inches="tight")
     plt.close(fig)
