@@ -262,9 +262,10 @@ class StackedMLP(nn.Module):
             else:
                 raise ValueError(f"StackedMLP: unsupported layer {layer!r}")
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def agent_major(self, x: torch.Tensor) -> torch.Tensor:
+        """(n, N, out) from agent-major input: (n, N, d) for a decentralised net, the joint
+        (N, n * d) for a centralised one (no transposes, so no copies, forward or backward)."""
         m = self.mlp
-        n, lead = m.n_agents, x.shape[:-2]
         first = True
         for layer, linear in self._layers:
             if not linear:
@@ -272,14 +273,20 @@ class StackedMLP(nn.Module):
                 continue
             w, b = layer
             if first and m.centralized:          # every agent's net reads the same joint input: one mm
-                flat = x.reshape(-1, n * x.shape[-1])
-                h = torch.addmm(b.reshape(-1), flat, w.reshape(-1, w.shape[-1]).t())
-                h = h.view(-1, n, w.shape[1]).transpose(0, 1)                  # (n, N, h)
-            elif first:
-                h = torch.baddbmm(b.unsqueeze(1), x.reshape(-1, n, x.shape[-1]).transpose(0, 1), w.transpose(1, 2))
+                h = torch.addmm(b.reshape(-1), x, w.reshape(-1, w.shape[-1]).t())
+                h = h.view(-1, m.n_agents, w.shape[1]).transpose(0, 1)          # (n, N, h)
             else:
-                h = torch.baddbmm(b.unsqueeze(1), h, w.transpose(1, 2))
+                h = torch.baddbmm(b.unsqueeze(1), x if first else h, w.transpose(1, 2))
             first = False
+        return h
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n, lead = self.mlp.n_agents, x.shape[:-2]
+        if self.mlp.centralized:
+            inp = x.reshape(-1, n * x.shape[-1])
+        else:
+            inp = x.reshape(-1, n, x.shape[-1]).transpose(0, 1)
+        h = self.agent_major(inp)
         return h.transpose(0, 1).reshape(*lead, n, h.shape[-1])
 
 

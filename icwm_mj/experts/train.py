@@ -227,36 +227,43 @@ class Learner:
                 "bits": batch["bits"].reshape(N, n, -1), "logp": batch["logp"].view(N, n),
                 "adv": adv.view(N, n), "ret": ret.view(N, n)}
 
+    @staticmethod
+    def agent_major(data: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The PPO batch of :meth:`advantages` (rows first) in the layout :meth:`losses` takes:
+        per-agent tensors (n, N, ...) contiguous, plus ``joint`` (N, n * obs_dim) for the critic."""
+        out = {k: data[k].transpose(0, 1).contiguous() for k in ("obs", "pre", "bits", "logp", "adv", "ret")}
+        out["joint"] = data["obs"].reshape(data["obs"].shape[0], -1)
+        return out
+
     def losses(self, mb: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(objective, critic, entropy) terms of ClipPPOLoss for one minibatch."""
+        """(objective, critic, entropy) terms of ClipPPOLoss for one agent-major minibatch
+        (:meth:`agent_major`)."""
         cfg = self.cfg
-        logp, ent = self.head.log_prob_entropy(self.mlp(mb["obs"]), mb["pre"], mb["bits"], self.gen)
+        logp, ent = self.head.log_prob_entropy(self.mlp.agent_major(mb["obs"]), mb["pre"], mb["bits"], self.gen)
         ratio = (logp - mb["logp"]).exp()
         adv = mb["adv"]
         if cfg.normalize_advantage:
             adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
         objective = -torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_epsilon, 1 + cfg.clip_epsilon) * adv).mean()
         entropy = -cfg.entropy_coeff * ent.mean()
-        value = self.vnet(mb["obs"]).squeeze(-1)
+        value = self.vnet.agent_major(mb["joint"]).squeeze(-1)
         critic = cfg.value_coeff * nn.functional.smooth_l1_loss(value, mb["ret"])
         return objective, critic, entropy
 
     def update(self, data: dict[str, torch.Tensor], critic_only: bool = False) -> np.ndarray:
         """``epochs`` passes of minibatch PPO; returns the mean (objective, critic, entropy)."""
         cfg = self.cfg
-        N = data["obs"].shape[0]
-        # one (N, n, F) tensor: each epoch is one shuffle (gather), its minibatches are views
-        keys = ("obs", "pre", "bits", "logp", "adv", "ret")
-        cols = [data[k] if data[k].dim() == 3 else data[k][..., None] for k in keys]
-        widths = [c.shape[-1] for c in cols]
-        packed = torch.cat(cols, -1)
+        am = self.agent_major(data)
+        N = am["joint"].shape[0]
         terms = torch.zeros(3)
         steps = 0
         for _ in range(cfg.epochs):
-            shuffled = packed[torch.randperm(N, generator=self.gen)]
+            perm = torch.randperm(N, generator=self.gen)
+            # one gather per tensor and epoch; minibatches are then views with contiguous rows
+            shuffled = {k: (v[perm] if k == "joint" else v[:, perm]) for k, v in am.items()}
             for i in range(N // cfg.minibatch):
-                parts = shuffled[i * cfg.minibatch:(i + 1) * cfg.minibatch].split(widths, -1)
-                mb = {k: (v if data[k].dim() == 3 else v[..., 0]) for k, v in zip(keys, parts)}
+                sl = slice(i * cfg.minibatch, (i + 1) * cfg.minibatch)
+                mb = {k: (v[sl] if k == "joint" else v[:, sl]) for k, v in shuffled.items()}
                 obj, crit, ent = self.losses(mb)
                 total = crit if critic_only else obj + crit + ent
                 self.flat.grad.zero_()

@@ -161,7 +161,7 @@ def test_ppo_loss_matches_clip_ppo_loss():
                  sample_log_prob=("agents", "action_log_prob"), advantage=("agents", "advantage"),
                  value_target=("agents", "value_target"))
     out = ref(td)
-    obj, crit, _ = L.losses({**data, "pre": pre})
+    obj, crit, _ = L.losses(L.agent_major({**data, "pre": pre}))
     torch.testing.assert_close(obj, out["loss_objective"], rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(crit, out["loss_critic"], rtol=1e-4, atol=1e-6)
 
