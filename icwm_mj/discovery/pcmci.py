@@ -12,7 +12,10 @@ Result dict (tigramite's keys): ``graph`` (N, N, tau_max+1) of '-->', '<--', 'o-
 ``val_matrix`` and ``p_matrix`` (N, N, tau_max+1); ``sepsets``; ``ambiguous_triples``;
 ``conf_matrix`` (None). Added: ``var_names``, ``n_samples`` (samples per test without missing
 values), ``ci_test``, ``pc_alpha``, ``alpha_level``, ``tau_max``, ``n_tests`` (distinct CI
-tests computed). ``graph[i, j, tau]`` describes ``x_i(t - tau) -> x_j(t)``.
+tests computed) and, from :func:`pcmciplus` only, ``lagged_parents``: ``{j: [(i, -tau), ...]}``, the
+lagged parents PC1 (step 1) kept for each variable j, strongest first (by the smallest |statistic|
+over its tests), which are the MCI conditions of the later phases (tigramite's ``_run_pc_stable``
+result, before any contemporaneous step). ``graph[i, j, tau]`` describes ``x_i(t - tau) -> x_j(t)``.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from copy import deepcopy
+from typing import NamedTuple
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -33,6 +37,21 @@ Node = tuple[int, int]  # (variable, -lag), tigramite's convention
 _VALID_TYPES = ("o-o", "o?o", "-->", "-?>", "<--", "<?-")
 _PREFETCH_CAP = 512
 _COLLIDER_BATCH = 8192  # collider-phase tests evaluated per batch
+
+
+class MciConditions(NamedTuple):
+    """What the MCI condition set of a test X -> Y is built from (tigramite's ``_run_pcalg_test``):
+    Y's lagged parents (at most ``max_conds_py``) and X's shifted by the link's lag (at most
+    ``max_conds_px``, or ``max_conds_px_lagged`` for a lagged link when set). ``lagged_parents``
+    None (time-series PC) means no MCI conditions."""
+
+    lagged_parents: dict[int, list[Node]] | None
+    max_conds_py: int = 0
+    max_conds_px: int = 0
+    max_conds_px_lagged: int | None = None
+
+
+NO_MCI = MciConditions(None)
 
 
 def _reverse_link(link: str) -> str:
@@ -259,17 +278,17 @@ class _Engine:
         return pairs
 
     # -- MCI conditions and tests of the PC phases (tigramite _run_pcalg_test) --------------
-    def mci_parents(self, i, abstau, j, lagged_parents, max_conds_py, max_conds_px,
-                    max_conds_px_lagged) -> list[Node]:
+    def mci_parents(self, i, abstau, j, mci: MciConditions) -> list[Node]:
         """The MCI conditions of x_i(t-abstau) -> x_j(t) beyond S: Y's lagged parents (without
         X), then X's lagged parents shifted by abstau (without those already listed)."""
-        if lagged_parents is None:
+        parents = mci.lagged_parents
+        if parents is None:
             return []
-        conds_y = lagged_parents[j][:max_conds_py]
-        if abstau == 0 or max_conds_px_lagged is None:
-            conds_x = lagged_parents[i][:max_conds_px]
+        conds_y = parents[j][:mci.max_conds_py]
+        if abstau == 0 or mci.max_conds_px_lagged is None:
+            conds_x = parents[i][:mci.max_conds_px]
         else:
-            conds_x = lagged_parents[i][:max_conds_px_lagged]
+            conds_x = parents[i][:mci.max_conds_px_lagged]
         z = [node for node in conds_y if node != (i, -abstau)]
         z += [node for node in ((k, -abstau + kt) for k, kt in conds_x) if node not in z]
         return z
@@ -280,19 +299,21 @@ class _Engine:
         z = list(S)
         return z + [node for node in parents if node not in z]
 
-    def conditions(self, i, abstau, j, S, *ctx) -> list[Node]:
-        return self.with_parents(S, self.mci_parents(i, abstau, j, *ctx))
+    def conditions(self, i, abstau, j, S, mci: MciConditions) -> list[Node]:
+        return self.with_parents(S, self.mci_parents(i, abstau, j, mci))
 
-    def pcalg_test(self, graph, i, abstau, j, S, ctx, alpha):
-        z = self.conditions(i, abstau, j, S, *ctx)
+    def pcalg_test(self, graph, i, abstau, j, S, mci: MciConditions, alpha):
+        z = self.conditions(i, abstau, j, S, mci)
         link = graph[i, j, abstau]
         if link != "" and link[1] == "-":
             return 1.0, 0.0, True
         return self.run_test((i, -abstau), (j, 0), z, alpha)
 
     # -- step 2: skeleton (tigramite _pcalg_skeleton) --------------------------------------
-    def skeleton(self, graph, lagged_parents, contemp_mode, pc_alpha, tau_min, tau_max,
-                 max_conds_dim, max_combinations, ctx):
+    def skeleton(self, graph, *, mci: MciConditions, contemp_mode: bool, pc_alpha: float, tau_min: int,
+                 tau_max: int, max_conds_dim: int, max_combinations: float):
+        """Remove links whose endpoints some condition set S (|S| = 0, 1, ...) separates;
+        ``contemp_mode`` (PCMCI+) takes S among contemporaneous adjacencies only."""
         N = self.N
         graph[range(N), range(N), 0] = ""
         adjt = self.adj(graph, contemp=contemp_mode)
@@ -322,13 +343,13 @@ class _Engine:
                 if conds and graph[i, j, abstau][1] != "-":
                     tested.append((i, j, abstau))
                     specs.append(((i, -abstau), (j, 0),
-                                  self.conditions(i, abstau, j, conds[0], *ctx)))
+                                  self.conditions(i, abstau, j, conds[0], mci)))
             # Batch the first condition set of every pair, then (speculatively, in one more
             # batch) the next ones of the pairs the first set did not separate.
             first = self.ci.run_many([self._spec(*spec) for spec in specs])
             cap = int(min(_PREFETCH_CAP, max_combinations))
             self.prefetch(
-                ((i, -abstau), (j, 0), self.conditions(i, abstau, j, S, *ctx))
+                ((i, -abstau), (j, 0), self.conditions(i, abstau, j, S, mci))
                 for (i, j, abstau), (_, pval) in zip(tested, first) if pval <= pc_alpha
                 for S in conds_of[(i, j, abstau)][1:1 + cap])
             for i, j, abstau in pairs:
@@ -339,9 +360,9 @@ class _Engine:
                     if q > max_combinations:
                         break
                     if q > cap and q % cap == 1 and graph[i, j, abstau][1] != "-":
-                        self.prefetch(((i, -abstau), (j, 0), self.conditions(i, abstau, j, s, *ctx))
+                        self.prefetch(((i, -abstau), (j, 0), self.conditions(i, abstau, j, s, mci))
                                       for s in conds[q:q + cap])
-                    val, pval, dependent = self.pcalg_test(graph, i, abstau, j, S, ctx, pc_alpha)
+                    val, pval, dependent = self.pcalg_test(graph, i, abstau, j, S, mci, pc_alpha)
                     key = (i, -abstau)
                     val_min[j][key] = min(np.abs(val), val_min[j].get(key))
                     pval_max[j][key] = max(pval, pval_max[j].get(key))
@@ -374,8 +395,8 @@ class _Engine:
                             triples.append(((i, taui), k, j))
         return triples
 
-    def colliders(self, graph, sepsets, contemp_mode, pc_alpha, ctx, rule,
-                  conflict_resolution):
+    def colliders(self, graph, sepsets, *, mci: MciConditions, contemp_mode: bool, pc_alpha: float,
+                  rule: str | None, conflict_resolution: bool):
         for i, j, tau in zip(*np.where(graph != "")):
             if graph[i, j, tau][1] != "-":
                 raise RuntimeError("middle mark '?' left in the graph")
@@ -439,12 +460,12 @@ class _Engine:
 
             for t in triples:
                 (i, tau), k, j = t
-                subs = subsets([(l, tl) for (l, tl) in adjt[j] if not (l == i and tau == tl)])
+                subs = subsets([(m, tm) for (m, tm) in adjt[j] if not (m == i and tau == tm)])
                 if tau == 0:
-                    subs += subsets([(l, tl) for (l, tl) in adjt[i] if not (l == j and tl == 0)])
+                    subs += subsets([(m, tm) for (m, tm) in adjt[i] if not (m == j and tm == 0)])
                 subs = list(dict.fromkeys(subs))  # dedupe (ordered) subsets, as tigramite
                 # graph[i, j, |tau|] is '' for an unshielded triple, so every subset is tested
-                parents = self.mci_parents(i, abs(tau), j, *ctx)   # once per triple
+                parents = self.mci_parents(i, abs(tau), j, mci)   # once per triple
                 specs = [self._spec((i, tau), (j, 0), self.with_parents(S, parents)) for S in subs]
                 batch.append((t, subs, specs))
                 n_batch += len(specs)
@@ -505,11 +526,11 @@ class _Engine:
                 for (i, _) in adjt[j]:
                     if g[j, i, 0] == "o-o":
                         for (k, _) in adjt[j]:
-                            for (l, _) in adjt[j]:
-                                if (k != l and k != i and l != i and g[k, j, 0] == "-->"
-                                        and g[l, j, 0] == "-->" and g[k, i, 0] == "o-o"
-                                        and g[l, i, 0] == "o-o" and g[k, l, 0] == ""):
-                                    out.append((((i, 0), k, j), ((i, 0), l, j)))
+                            for (m, _) in adjt[j]:
+                                if (k != m and k != i and m != i and g[k, j, 0] == "-->"
+                                        and g[m, j, 0] == "-->" and g[k, i, 0] == "o-o"
+                                        and g[m, i, 0] == "o-o" and g[k, m, 0] == ""):
+                                    out.append((((i, 0), k, j), ((i, 0), m, j)))
             return out
 
         def orient(g, a, b, oriented):
@@ -649,10 +670,12 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
                     if tau == 0:
                         links_for_pc[j][(i, 0)] = kind
         skel_dim = N if max_conds_dim is None else max_conds_dim
-        ctx = (lagged_parents, py, px, max_conds_px_lagged)
+        mci = MciConditions(lagged_parents, max_conds_py=py, max_conds_px=px,
+                            max_conds_px_lagged=max_conds_px_lagged)
         graph = eng.graph_from_links(links_for_pc, tau_max)
         graph, sepsets, skel_p, skel_val = eng.skeleton(
-            graph, lagged_parents, True, pc_alpha, tau_min, tau_max, skel_dim, np.inf, ctx)
+            graph, mci=mci, contemp_mode=True, pc_alpha=pc_alpha, tau_min=tau_min, tau_max=tau_max,
+            max_conds_dim=skel_dim, max_combinations=np.inf)
         _symmetrize(skel_p, skel_val, links_for_pc, N)
         p_matrix[:, :, 0] = skel_p[:, :, 0]
         val_matrix[:, :, 0] = skel_val[:, :, 0]
@@ -665,7 +688,8 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
         graph[graph == "-?>"] = "-->"
         graph[graph == "<?-"] = "<--"
         graph, sepsets, ambiguous = eng.colliders(
-            graph, sepsets, True, pc_alpha, ctx, contemp_collider_rule, conflict_resolution)
+            graph, sepsets, mci=mci, contemp_mode=True, pc_alpha=pc_alpha, rule=contemp_collider_rule,
+            conflict_resolution=conflict_resolution)
         graph = eng.rules(graph, ambiguous, conflict_resolution)
     finally:
         eng.close()
@@ -699,15 +723,16 @@ def lagged_pc(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
         la = eng.link_assumptions(link_assumptions, tau_min, tau_max)
         dim = N * (tau_max - tau_min + 1) if max_conds_dim is None else max_conds_dim
         comb = np.inf if max_combinations is None else max_combinations
-        ctx = (None, 0, 0, None)
         graph = eng.graph_from_links(la, tau_max)
         graph, sepsets, p_matrix, val_matrix = eng.skeleton(
-            graph, None, False, pc_alpha, tau_min, tau_max, dim, comb, ctx)
+            graph, mci=NO_MCI, contemp_mode=False, pc_alpha=pc_alpha, tau_min=tau_min, tau_max=tau_max,
+            max_conds_dim=dim, max_combinations=comb)
         graph[graph == "o?o"] = "o-o"
         graph[graph == "-?>"] = "-->"
         graph[graph == "<?-"] = "<--"
         graph, sepsets, ambiguous = eng.colliders(
-            graph, sepsets, False, pc_alpha, ctx, contemp_collider_rule, conflict_resolution)
+            graph, sepsets, mci=NO_MCI, contemp_mode=False, pc_alpha=pc_alpha, rule=contemp_collider_rule,
+            conflict_resolution=conflict_resolution)
         graph = eng.rules(graph, ambiguous, conflict_resolution)
         _symmetrize(p_matrix, val_matrix, la, N)
     finally:

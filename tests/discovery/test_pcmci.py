@@ -247,3 +247,21 @@ def test_errors_are_clear():
         ours(data, pc_alpha=[0.1, 0.2])
     with pytest.raises(DiscoveryInputError, match="link_assumptions"):
         ours(data, link_assumptions={0: {}})
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lagged_parents_are_tigramites_pc1_parents_strongest_first(seed):
+    """The ``lagged_parents`` result key: PC1's parents of every variable, in tigramite's order."""
+    import copy
+
+    from tigramite import data_processing as pp
+    from tigramite.independence_tests.parcorr import ParCorr
+    from tigramite.pcmci import PCMCI
+
+    data = var_process(5, 600, seed, tau=2)
+    res = ours(data, tau_max=2, pc_alpha=0.1)
+    ref = PCMCI(pp.DataFrame(copy.deepcopy(data)), ParCorr()).run_pc_stable(tau_min=1, tau_max=2, pc_alpha=0.1,
+                                                                             max_combinations=1)
+    assert res["lagged_parents"] == {j: list(ref[j]) for j in range(5)}
+    assert any(res["lagged_parents"].values())
+    assert all(tau < 0 for parents in res["lagged_parents"].values() for _, tau in parents)
