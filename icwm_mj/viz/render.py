@@ -5,7 +5,8 @@ or an ``.xml`` it wrote) loaded into a ``dm_control`` ``Physics``; every frame i
 named state of one step (agents from ``agent{i}.x/.y`` and heading ``.cos/.sin``, doors from
 ``door_{color}.state``, goals from the goal offsets or the layout, the same rules as the viser
 viewer, :mod:`icwm_mj.viz.scene3d`) and drawn by MuJoCo's own renderer from a camera above the
-arena, with a caption. An agent whose position the observation mode masked (``MISSING``) is drawn
+arena (a narrow, nearly orthographic view), with a caption strip below it (the source's
+title and the step). An agent whose position the observation mode masked (``MISSING``) is drawn
 invisible. Nothing is simulated here: the pictures are the recorded states.
 
 Rendering is headless: ``MUJOCO_GL`` defaults to ``egl`` (set it before the first import of
@@ -41,17 +42,35 @@ from icwm_mj.io import atomic_write_bytes  # noqa: E402
 from icwm_mj.viz.scene3d import agent_pose, door_fraction, goal_position, scene_geometry  # noqa: E402
 
 FORMATS = (".gif", ".mp4")
-CAMERA_MARGIN = 1.12
-CAPTION_AT = "bottom left"
-FONT = "normal"
+CAMERA_MARGIN = 1.08
+CAMERA_FOVY_DEG = 10.0
+WALL_TOP = 0.4                  # m above the floor: the camera frames the walls' tops
+CAPTION_PX = 34                 # two lines of 12 px text
+CAPTION_BG, CAPTION_FG = (40, 40, 40), ((240, 240, 240), (200, 200, 200))
 FLAGS = {"shadow": False, "reflection": False, "skybox": False}
 """Flat planar scenes: shadows and reflections only cost time (a software rasterizer is slow at them)."""
 
 
-def ascii_text(text: str) -> str:
-    """MuJoCo's overlay font has ASCII only: ``σ`` becomes ``sigma``, ``·`` a bar, others ``?``."""
-    text = text.replace("σ", "sigma").replace("·", "|")
-    return text.encode("ascii", "replace").decode()
+def _font(size: int = 12):
+    """DejaVu Sans from matplotlib's own data (it has the Greek of ``σ``), else Pillow's default."""
+    from matplotlib import font_manager
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.truetype(font_manager.findfont(font_manager.FontProperties(family="DejaVu Sans")), size)
+    except OSError:
+        return ImageFont.load_default()
+
+
+def caption_strip(lines: Sequence[str], width: int, height: int = CAPTION_PX) -> np.ndarray:
+    """(height, width, 3) uint8: up to two lines of text on a dark strip."""
+    from PIL import Image, ImageDraw
+
+    img = Image.new("RGB", (width, height), CAPTION_BG)
+    draw, font = ImageDraw.Draw(img), _font()
+    for k, line in enumerate(lines[:2]):
+        draw.text((6, 2 + 16 * k), line, font=font, fill=CAPTION_FG[k])
+    return np.asarray(img)
 
 
 class RenderError(Exception):
@@ -68,22 +87,26 @@ def _physics_cls():
 
 
 class EpisodeRenderer:
-    """Draws named states of one scene. ``xml`` is MJCF text (an exported scene), ``layout``
-    (optional) supplies fixed goals the model leaves at the origin; ``elevation`` -90 looks
-    straight down (x to the right, y up), larger values tilt the camera."""
+    """Draws named states of one scene into ``height x width`` frames. ``xml`` is MJCF text (an
+    exported scene), ``layout`` (optional) supplies fixed goals the model leaves at the origin;
+    ``elevation`` -90 looks straight down (x to the right, y up), larger values tilt the camera.
+    ``caption=True`` keeps the bottom ``CAPTION_PX`` rows for ``title`` and each frame's caption."""
 
     def __init__(self, xml: str, *, layout: Any = None, width: int = 480, height: int = 360,
-                 elevation: float = -90.0, title: str = ""):
+                 elevation: float = -90.0, title: str = "", caption: bool = True):
         from dm_control.mujoco import MovableCamera
 
-        if width < 16 or height < 16:
-            raise RenderError(f"frame size {width}x{height}: both sides must be at least 16 pixels")
+        strip = CAPTION_PX if caption else 0
+        if width < 16 or height - strip < 16:
+            raise RenderError(f"frame size {width}x{height}: the scene needs at least 16x16 pixels"
+                              + (f" above the {strip}-pixel caption" if strip else ""))
         self.physics = _physics_cls().from_xml_string(xml)
         model = self.physics.model
         # the offscreen buffer must hold the frame; it is allocated at the first render
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
-        self.width, self.height, self.title = width, height, title
+        self.width, self.height, self.title, self.strip = width, height, title, strip
+        scene_h = height - strip
         m = model.ptr
         self.geom = scene_geometry(m)
         self._layout_goals = {j: tuple(g) for j, g in enumerate(layout.goals)} if layout is not None else {}
@@ -108,12 +131,16 @@ class EpisodeRenderer:
             b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"goal{g.index}/body")
             if b >= 0 and m.body_mocapid[b] >= 0:
                 self._goal_mocap[g.index] = int(m.body_mocapid[b])
-        self.camera = MovableCamera(self.physics, height=height, width=width)
+        self.camera = MovableCamera(self.physics, height=scene_h, width=width)
         (x0, y0), (x1, y1) = self.geom.extent
-        fovy = math.radians(float(m.vis.global_.fovy))
-        half = max((y1 - y0) / 2, (x1 - x0) / 2 * height / width) * CAMERA_MARGIN
-        self.camera.set_pose(lookat=np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0]),
-                             distance=half / math.tan(fovy / 2) + 0.2, azimuth=90.0, elevation=elevation)
+        half = max((y1 - y0) / 2, (x1 - x0) / 2 * scene_h / width) * CAMERA_MARGIN
+        lookat = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+        # a narrow field of view from far away: nearly orthographic, so an agent at the end of a
+        # long corridor is as round as one in the middle
+        model.vis.global_.fovy = CAMERA_FOVY_DEG
+        fovy = math.radians(CAMERA_FOVY_DEG)
+        self.camera.set_pose(lookat=lookat, distance=half / math.tan(fovy / 2) + WALL_TOP, azimuth=90.0,
+                             elevation=elevation)
 
     def pose(self, state: Mapping[str, float]) -> None:
         """Set the scene to ``state`` (names -> values) and run forward kinematics."""
@@ -148,12 +175,12 @@ class EpisodeRenderer:
 
     def frame(self, state: Mapping[str, float], caption: str | None = None) -> np.ndarray:
         """(height, width, 3) uint8 picture of ``state``."""
-        from dm_control.mujoco.engine import TextOverlay
-
         self.pose(state)
-        text = "\n".join(ascii_text(t) for t in (self.title, caption) if t)
-        overlays = (TextOverlay(text, "", style=FONT, position=CAPTION_AT),) if text else ()
-        return self.camera.render(overlays=overlays, render_flag_overrides=FLAGS).copy()
+        scene = self.camera.render(render_flag_overrides=FLAGS)
+        if not self.strip:
+            return scene.copy()
+        lines = [t for t in (self.title, caption) if t]
+        return np.concatenate([scene, caption_strip(lines, self.width, self.strip)], axis=0)
 
     def close(self) -> None:
         """Free the GL context now (else at exit)."""
@@ -254,7 +281,7 @@ def render_episode(path: str | Path, out: str | Path, *, episode: int = 0, fps: 
         raise RenderError(str(exc)) from exc
     T = ep.steps if max_steps is None else min(ep.steps, max_steps)
     steps = list(range(0, T + 1, every))
-    captions = [f"episode {episode} | step {t}/{ep.steps}" for t in steps]
+    captions = [f"episode {episode} · step {t}/{ep.steps}" for t in steps]
     with EpisodeRenderer(scene_xml(source), layout=source.layout, width=width, height=height,
                          elevation=elevation, title=source.title) as renderer:
         frames = renderer.frames(ep.states[steps], source.state_names, captions=captions)
@@ -290,4 +317,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["EpisodeRenderer", "RenderError", "render_episode", "write_video", "encode_gif", "encode_mp4",
-           "scene_xml", "main"]
+           "caption_strip", "scene_xml", "main"]
