@@ -48,6 +48,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
     ap.add_argument("--rates-from", nargs="*", default=[],
                     help="other cell stores whose measured per-cell costs feed the --dry-run estimate")
+    ap.add_argument("--refresh-experts", action="store_true",
+                    help="re-resolve each setting's default expert instead of the ones pinned in OUT/ENV/PROFILE/"
+                         "experts.json at the first run (a new expert means new datasets and everything after)")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -108,7 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     out_dir = root / args.env / args.profile
     store = CellStore(root)
     t_plan = time.time()
-    plan = build_plan(profile)
+    pins_path = out_dir / "experts.json"
+    pins = {} if args.refresh_experts or not pins_path.exists() else json.loads(pins_path.read_text())
+    experts = {tuple(k.split("|")[:1]) + (int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
+    plan = build_plan(profile, experts=experts)
+    if not args.dry_run:
+        from icwm_mj.io import atomic_write_text
+
+        atomic_write_text(pins_path, json.dumps({f"{e}|{n}|{o}": v for (e, n, o), v in sorted(experts.items())},
+                                                indent=1))
     rates = measured_rates([root, *map(Path, args.rates_from)])
     text, info = describe(plan, store, rates, args.workers)
     command = "python -m experiments.run " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))

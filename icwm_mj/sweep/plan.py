@@ -78,7 +78,11 @@ def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
 
 
 def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
-    """All cells of ``profile``'s sweep (``experts`` caches expert ids by (env, agents, obs))."""
+    """All cells of ``profile``'s sweep.
+
+    ``experts`` maps (env, agents, obs) to the expert id to collect with; missing entries are filled
+    in (in place) with the setting's current default expert, so a caller can pin them across runs.
+    """
     from icwm_mj.collect import PROFILES
     from icwm_mj.models import ModelConfig, TrainConfig
 

@@ -85,9 +85,11 @@ def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str
 
     c = cell.config
     spec = CollectSpec(**c["spec"])
-    expert = load_expert(spec.env, n_agents=spec.n_agents, obs=spec.obs)
+    kind = c["expert_id"].split("/")[0]           # scripted / mappo: the expert the plan pinned
+    expert = load_expert(spec.env, n_agents=spec.n_agents, obs=spec.obs, kind=kind)
     if expert.id != c["expert_id"]:
-        raise RuntimeError(f"expert: planned with {c['expert_id']!r}, loaded {expert.id!r}; re-plan the sweep")
+        raise RuntimeError(f"expert: planned with {c['expert_id']!r}, loaded {expert.id!r} (its checkpoint "
+                           f"changed); re-plan with --refresh-experts")
     ds = collect_to(folder / "data.arrow", spec, expert, progress=False)
     return {"transitions": int(ds.n_transitions), "episodes": int(ds.n_episodes),
             "sha256": ds.manifest.get("sha256") or ds.manifest.get("data_sha256")}
