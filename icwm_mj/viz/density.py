@@ -195,11 +195,11 @@ class DensityScene:
     """Everything of a density replay added to a viser scene; :meth:`show` picks the σ frame."""
 
     def __init__(self, server, layout, maps: Sequence[DensityMap], title: str):
-        from icwm_mj.viz.replay import _layout_model
+        from icwm_mj.viz.replay import _layout_model, _with_layout_goals
 
         if not maps:
             raise ViewError("no error maps to draw")
-        geom = scene_geometry(_layout_model(layout))
+        geom = _with_layout_goals(scene_geometry(_layout_model(layout)), layout)   # fixed goals (give_way)
         set_camera(server, geom, tilt=0.08)
         scene = server.scene
         self.drawer = SceneDrawer(scene, geom, prefix="/scene", agents=False)

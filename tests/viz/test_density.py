@@ -91,6 +91,10 @@ def test_density_recording_has_one_frame_per_sigma(give_way, tmp_path):
                 and m["name"].startswith("/pins/")]
         assert sorted(pins) == sorted(tuple(ds.manifest["probe"]["pin_position"]) for ds in probes)
         assert any(m["name"] == "/zone" for _, m in msgs if m["type"] == "LineSegmentsMessage")
+        goals = sorted(tuple(m["position"][:2]) for _, m in msgs if m["type"] == "SetPositionMessage"
+                       and m["name"].startswith("/scene/goals/"))
+        assert goals == sorted(tuple(g) for g in layout.goals)            # give_way's fixed goals
+        assert not any(m.get("name", "").startswith("/scene/agents") for _, m in msgs)
 
 
 def test_density_inputs_are_checked(give_way, tmp_path):

@@ -180,3 +180,18 @@ def test_a_recording_is_served_with_the_viser_client_on_loopback(two_door, tmp_p
     finally:
         server.close()
     assert len(read_recording(rec)["messages"]) > 0
+
+
+def test_a_masked_agent_is_hidden_in_the_replay(tmp_path):
+    from icwm_mj.envs.schema import MISSING
+
+    path = tmp_path / "partial.arrow"
+    spec = CollectSpec("two_door", kind="biased_optimal", obs="partial", episodes=1, max_steps=40, batch=1)
+    ds = collect_to(path, spec, load_expert("two_door", kind="scripted"), progress=False)
+    masked = ds.states[:, ds.schema.index("agent1.x")] == MISSING
+    assert masked.any() and not masked.all()
+    rec = read_recording(record_replay(load_source(path), viser_out=tmp_path / "p.viser", fps=FPS)["viser"])
+    vis = [(t, m["visible"]) for t, m in rec["messages"] if m["type"] == "SetSceneNodeVisibilityMessage"
+           and m["name"] == "/truth/agents/1/body"]
+    for t in range(len(masked)):
+        assert [v for tt, v in vis if tt <= t / FPS + 1e-9][-1] == (not masked[t])
