@@ -18,7 +18,7 @@ grad-norm clip). Episodes carry over between iterations; a world that ends is re
 Every ``eval_every`` iterations pi_exp is scored on ``eval_episodes`` seeded episodes (selection
 seeds); the best policy so far (success rate, then mean return) is kept as ``policy.pt``. At the
 end the kept policy is scored on 100 held-out seeded episodes, and the manifest records that
-score and whether it meets the issue's bar.
+score and whether it meets the env's quality bar (``BARS``: held-out success rate).
 
 Warm start (``--bc-rounds K``, optional): behaviour cloning from the scripted expert, DAgger style.
 Round 0 rolls the scripted expert out, rounds 1..K-1 the current actor's pi_exp, each with a
