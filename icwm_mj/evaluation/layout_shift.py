@@ -122,11 +122,12 @@ def delta_surface(source: ErrorMap, shifted: ErrorMap, to_source: Callable[[np.n
                   values: str = "err") -> DeltaSurface:
     """Cell-paired Δ = shifted - source of ``values`` (``err``, ``err_pos`` or ``err_vel``).
 
-    A shifted cell is paired with the source cell nearest its inverse-mapped centre within half a
-    cell (a reflected grid can be offset by half a cell when the bounds are not a whole number of
-    cells); shifted cells with no source cell that close are novel.
+    A shifted cell is paired with the source cell nearest its inverse-mapped centre if that lies
+    within 0.75 cells (the probe grid starts at ``bounds.lo``, so a reflected grid is offset by a
+    fraction of a cell when the bounds are not a whole number of cells); shifted cells with no
+    source cell that close are novel.
     """
-    tol = 0.5 * max(source.grid.resolution, shifted.grid.resolution) + 1e-9   # nearest cell within half a cell
+    tol = 0.75 * max(source.grid.resolution, shifted.grid.resolution)   # the nearest cell, less than a cell away
     idx = match_cells(source.grid.centres, shifted.grid.centres, to_source, tol)
     sh = np.asarray(getattr(shifted, values), dtype=np.float64)
     src = np.asarray(getattr(source, values), dtype=np.float64)

@@ -1,0 +1,81 @@
+"""experiments.analyses: every analysis on a tiny real sweep through ``experiments.run --analysis all``."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from experiments.analyses import ANALYSES, load_maps
+from experiments.run import main
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = REPO / "tests" / "sweep" / "tiny_give_way.toml"
+NAMES = ("error-density", "layout-shift", "mask-ablation", "structure", "uncertainty")
+
+
+def _args(out, *extra):
+    return ["--env", "give_way", "--profile", "tiny", "--profile-file", str(TINY), "--out", str(out),
+            "--no-progress", "--executor", "serial", *extra]
+
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    assert main(_args(out, "--analysis", "all")) == 0
+    return out
+
+
+def test_every_analysis_writes_its_files_rows_and_section(analysed):
+    assert set(ANALYSES) == set(NAMES)
+    d = analysed / "give_way" / "tiny"
+    for name in NAMES:
+        assert (d / f"{name}.json").exists() and (d / f"{name}.csv").exists()
+        assert any(p.name.startswith(name) for p in (d / "figures").glob("*.png")), name
+    report = (d / "report.md").read_text()
+    for title in ("Spatial error density", "layout shift", "Causal-mask ablation", "Structure vs error", "Uncertainty"):
+        assert title in report
+    assert "FAILED" not in report
+    assert "**agree**" in report or "**disagree**" in report or "**inconclusive**" in report
+    rows = pq.read_table(d / "results.parquet").to_pylist()
+    kinds = {r["row_kind"] for r in rows}
+    assert {"analysis:error-density", "analysis:layout-shift", "analysis:mask-ablation",
+            "analysis:uncertainty"} <= kinds
+    ed = [r for r in rows if r["metric"] == "error_density_err"]
+    assert ed and all(r["value"] > 0 and r["persistence"] > 0 and r["linear"] > 0 for r in ed)
+    abl = [r for r in rows if r["metric"] == "ablation_rel_error"]
+    assert {r["mask"] for r in abl} == {"ground_truth", "discovered", "corrupted", "dense"}
+    assert all(r["value"] > 0 and r["persistence"] > 0 for r in abl)
+
+
+def test_error_maps_match_a_direct_computation(analysed):
+    """The cached per-cell errors equal the model's error recomputed from the probe and the model."""
+    from icwm_mj.collect import load_dataset
+    from icwm_mj.evaluation.error_density import dynamic_dims
+    from icwm_mj.models import load_model
+    from icwm_mj.sweep import stages
+
+    cells = analysed / "cells"
+    d = next((cells / "analysis-error-map").iterdir())
+    cfg = json.loads((d / "config.json").read_text())
+    maps = load_maps(d)["model"]
+    model = load_model(next(cells.glob(f"model/{cfg['inputs']['model']}")) / "model", device="cpu")
+    train = stages.load_cell_dataset(next(cells.glob(f"dataset/{cfg['inputs']['train']}"))).transitions()
+    fit, _ = stages.split_train_val(train, cfg["config"]["val_fraction"])
+    sigma = fit.next_states.std(axis=0)
+    probe = sorted(next(cells.glob(f"analysis-probes/{cfg['inputs']['probes']}")).glob("probe-pin*.arrow"))[0]
+    ds = load_dataset(probe)
+    tr = ds.transitions()
+    dims = dynamic_dims(ds.schema)
+    z = (model.predict_dataset(tr)[:, dims] - tr.next_states[:, dims]) / (sigma[dims] + 1e-6)
+    per = ds.manifest["probe"]["per_cell"]
+    np.testing.assert_allclose(maps[0].err, (z ** 2).mean(axis=1).reshape(-1, per).mean(axis=1), rtol=1e-6)
+
+
+def test_rerun_uses_the_cached_cells(analysed):
+    cells = sorted((analysed / "cells").glob("analysis-*/*/done.json"))
+    before = {p: p.stat().st_mtime_ns for p in cells}
+    assert main(_args(analysed, "--analysis", "error-density")) == 0
+    after = sorted((analysed / "cells").glob("analysis-*/*/done.json"))
+    assert after == cells and all(p.stat().st_mtime_ns == before[p] for p in after)
