@@ -109,14 +109,14 @@ def nav_paper_episodes(view: bool, episodes: int | None = None) -> list[np.ndarr
     spec = CollectSpec("navigation", "train", "full", None, 0.99, transitions=n, seed=0, batch=64)
     ds = collect_to(NAV_PAPER, spec, load_expert("navigation", n_agents=2), progress=False)
     eps, names = ds.pcmci_episodes(terminal=True)
+    eps = eps[:episodes] if episodes else eps
     if view:
         v = discovery_view(ds.schema, ds.action_schema)
         cols = [names.index(c) for c in v.names]
     else:
         flat = np.concatenate(eps)
         cols = [k for k in range(flat.shape[1]) if np.unique(flat[flat[:, k] != -99.0, k]).size > 1]
-    eps = [e[:, cols] for e in eps]
-    return eps[:episodes] if episodes else eps
+    return [e[:, cols] for e in eps]
 
 
 def case_data(case: dict):
@@ -202,6 +202,8 @@ def main() -> None:
     parser.add_argument("--baseline-timeout", type=float, default=None,
                         help="seconds after which a tigramite run is abandoned")
     parser.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--only-navigation-paper", action="store_true",
+                        help="run only the navigation paper-size cases")
     args = parser.parse_args()
     if args.prepare:
         nav_paper_episodes(True)
@@ -226,6 +228,9 @@ def main() -> None:
         alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
         alone += [dict(kind="navpaper", view=v, test="robust_parcorr") for v in (True, False)]
 
+    if args.only_navigation_paper:
+        side = [c for c in side if c["kind"] == "navpaper"]
+        alone = [c for c in alone if c["kind"] == "navpaper"]
     rows, checks, ours_only = [], [], []
     header = f"{'case':58s} {'ours s':>9s} {'tigr. s':>9s} {'speed-up':>9s} " \
              f"{'ours MB':>8s} {'tigr. MB':>8s} {'same graph':>10s} {'max|dp|':>8s}"

@@ -12,7 +12,8 @@ each graph against the ground truth (``typical`` edges), and writes ``results/di
 * ``README.md``: the tables and the per-env verdict on C3, regenerated from every CSV present.
 
 Each finished run is kept under ``data/discovery/ENV/PROFILE/runs`` and reused (interrupt and
-rerun to resume). ``--report`` only regenerates the report from the CSVs.
+rerun to resume). ``--report`` only regenerates the report from the CSVs; ``--from-runs`` writes the
+tables from the runs finished so far (a study still running elsewhere).
 """
 
 from __future__ import annotations
@@ -147,7 +148,8 @@ def report(out: Path = OUT) -> Path:
         by_profile.setdefault(profile, []).extend(read_csv(t))
     for profile, rows in sorted(by_profile.items()):
         sp = spearman_table(rows, metrics=METRICS + ("shd_definite",))
-        write_csv(out / f"spearman-{profile}.csv", sp, ("env", "obs", "algorithm", "metric", "rho", "p", "n"))
+        write_csv(out / f"spearman-{profile}.csv", sp,
+                  ("env", "obs", "algorithm", "metric", "rho", "p", "n", "n_sigma"))
         lines += [f"## Profile `{profile}`", ""]
         lines += ["### Mean metrics per σ (over seeds)", "",
                   "| env | obs | alg | σ | runs | transitions | true edges | SHD | SHD definite | AUROC | AP | "
@@ -194,6 +196,8 @@ def _verdict(d: dict) -> str:
     """agree: SHD and Frobenius (binary) both fall with σ at p < 0.05; disagree: either rises
     at p < 0.05; otherwise no significant trend."""
     errs = [d.get(k) for k in ("shd", "frobenius_binary")]
+    if errs[0] is not None and int(errs[0].get("n_sigma", 0)) < len(STUDY_SIGMAS):
+        return f"incomplete ({int(errs[0]['n_sigma'])} of {len(STUDY_SIGMAS)} σ)"
     if any(e is None or not np.isfinite(e["rho"]) for e in errs):
         return "no trend (constant)"
     if all(e["rho"] < 0 and e["p"] < 0.05 for e in errs):
@@ -211,20 +215,27 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--obs", action="append", help="observation modes (default: every mode of the env)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--report", action="store_true", help="only regenerate the report from the CSVs")
+    ap.add_argument("--from-runs", action="store_true",
+                    help="write each env's table from the runs finished so far (no new runs), then report")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     envs = args.env or list(ENVS)
-    if not args.report:
+    if args.from_runs:
+        for env in envs:
+            runs = Path("data/discovery") / env / args.profile / "runs" / "runs"
+            rows = [json.loads(f.read_text()) for f in sorted(runs.glob("*.json"))]
+            if rows:
+                write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
+                truth_figure(env, out)
+    elif not args.report:
         for env in envs:
             runs = Path("data/discovery") / env / args.profile / "runs"
             rows = sigma_study(env, args.profile, out=runs, obs_modes=args.obs, sigmas=STUDY_SIGMAS,
                                seeds=tuple(range(args.seeds)), progress=not args.no_progress)
             write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
-            figure(rows, env, args.profile, out)
             truth_figure(env, out)
-            (out / f"{env}-{args.profile}.json").unlink(missing_ok=True)
     for t in out.glob("*-*.csv"):
         if t.name.startswith("spearman"):
             continue

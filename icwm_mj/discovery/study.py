@@ -268,5 +268,5 @@ def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METR
                 res = spearmanr(sig[ok], v[ok])
                 rho, p = float(res.statistic), float(res.pvalue)
             out.append({"env": env, "obs": obs, "algorithm": alg, "metric": m, "rho": rho, "p": p,
-                        "n": int(ok.sum())})
+                        "n": int(ok.sum()), "n_sigma": int(np.unique(sig[ok]).size)})
     return out
