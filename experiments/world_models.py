@@ -234,8 +234,8 @@ def comparisons(results: dict) -> str:
         for a, b in pairs:
             if a in m and b in m:
                 r = {s: np.mean(m[a]["sets"][s]["mse"]) / np.mean(m[b]["sets"][s]["mse"]) for s in EVAL_SETS}
-                lines.append(f"| {cell['env']}, {cell['sigma']} | {a} / {b} | {r['adversarial']:.2f} "
-                             f"| {r['random']:.2f} | {r['val']:.2f} |")
+                lines.append(f"| {cell['env']}, {cell['sigma']} | {a} / {b} | {r['adversarial']:.3g} "
+                             f"| {r['random']:.3g} | {r['val']:.3g} |")
     return "\n".join(lines)
 
 
@@ -302,6 +302,7 @@ def main() -> None:
     ap.add_argument("--model", action="append", choices=tuple(MODELS), help="restrict to these models")
     ap.add_argument("--epochs", type=int, default=None, help="epoch budget (default: the paper's 50)")
     ap.add_argument("--patience", type=int, default=TrainConfig().patience, help="early-stopping patience")
+    ap.add_argument("--tag", default="", help="store as results-TAG.json (e.g. a longer budget beside the default)")
     args = ap.parse_args()
     envs = tuple(args.env) if args.env else ENVS
     sigmas = tuple(args.sigma) if args.sigma else SIGMAS
@@ -319,16 +320,16 @@ def main() -> None:
         atomic_write_text(RESULTS / "markov.json", json.dumps(res, indent=1))
         print(markov_table(res))
         return
-    out = RESULTS / "results.json"
+    out = RESULTS / (f"results-{args.tag}.json" if args.tag else "results.json")
     if args.stage == "train":
         collect_all(envs)
         results = train_all(envs, sigmas, models, train)
         RESULTS.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out, json.dumps(results, indent=1))
     results = json.loads(out.read_text())
-    print(table(results))
-    print()
-    print(comparisons(results))
+    text = table(results) + "\n\n" + comparisons(results) + "\n"
+    atomic_write_text(out.with_suffix(".md"), text)
+    print(text)
 
 
 if __name__ == "__main__":

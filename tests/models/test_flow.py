@@ -27,9 +27,9 @@ def heteroscedastic(n: int, rng: np.random.Generator, lo: float = -1.0, hi: floa
 def cloud_and_data():
     rng = np.random.default_rng(0)
     (train, _), (val, _), (test, std) = heteroscedastic(4000, rng), heteroscedastic(1000, rng), heteroscedastic(300, rng)
-    spine = ICWM(train=TrainConfig(epochs=30, progress=False)).fit(train, val, np.ones(3))
+    spine = ICWM(train=TrainConfig(epochs=30, batch_size=256, progress=False)).fit(train, val, np.ones(3))
     cloud = SpineCloud(spine, FlowConfig(transforms=2, hidden_features=(32, 32)),
-                       TrainConfig(epochs=30, patience=5, progress=False)).fit(train, val)
+                       TrainConfig(epochs=30, patience=5, batch_size=256, progress=False)).fit(train, val)
     return cloud, train, test, std, rng
 
 

@@ -7,7 +7,7 @@ import numpy as np
 from icwm_mj.evaluation import mse
 from icwm_mj.models import AWM, ICWM, ModelConfig, TrainConfig
 
-CFG = TrainConfig(epochs=40, progress=False, seed=0)
+CFG = TrainConfig(epochs=40, batch_size=256, progress=False, seed=0)
 
 
 def _ood_errors(system, models):
