@@ -126,7 +126,8 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
     specs = []
     for sigma in sigmas:
         data = collect_to(work / f"give_way_sigma{sigma}.arrow", CollectSpec("give_way", sigma=sigma,
-                          transitions=transitions, batch=32), load_expert("give_way"), progress=False)
+                          transitions=transitions, batch=32), load_expert("give_way", kind="scripted"),
+                          progress=False)
         folder = work / f"give_way_awm_sigma{sigma}"
         if not (folder / "manifest.json").exists():
             tr = data.transitions()

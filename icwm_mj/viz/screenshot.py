@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -98,6 +101,29 @@ async def _capture(ws_url: str, url: str, wait_s: float, width: int, height: int
         return png
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """End the browser and its helper processes (its own process group, started above)."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:           # helpers still writing the profile folder?
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            proc.wait()
+            return
+        time.sleep(0.2)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
 def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 720, wait_s: float = 12.0,
                pause: bool = True, settle_s: float = 3.0, timeout_s: float = 180.0) -> Path:
     """Open ``url`` (``file://`` or loopback ``http://``) in headless Chromium and write a PNG to ``out``.
@@ -111,10 +137,10 @@ def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 72
     if binary is None:
         raise RuntimeError("no chromium binary (Debian: apt-get install chromium)")
     port = _free_port()
-    with tempfile.TemporaryDirectory(prefix="icwm-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="icwm-chromium-", ignore_cleanup_errors=True) as profile:
         proc = subprocess.Popen([binary, *FLAGS, f"--remote-debugging-port={port}", "--remote-debugging-address=127.0.0.1",
                                  f"--user-data-dir={profile}", f"--window-size={width},{height}", "about:blank"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             deadline = time.monotonic() + 30
             ws_url = None
@@ -129,12 +155,7 @@ def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 72
                 raise RuntimeError("chromium did not open its DevTools port")
             png = asyncio.run(asyncio.wait_for(_capture(ws_url, url, wait_s, width, height, pause, settle_s), timeout_s))
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            _stop(proc)
     return atomic_write_bytes(out, png)
 
 
