@@ -25,7 +25,7 @@ observed); under ``noisy`` observation the graph is that of the noiseless state 
 exogenous).
 
 :func:`ground_truth_graph` caches its result under ``data/cache/ground_truth`` (or
-``$ICWM_CACHE/ground_truth``), keyed by every argument and the code version.
+``$ICWM_CACHE/ground_truth``), keyed by every argument, the expert's id and the code version.
 """
 
 from __future__ import annotations
@@ -192,7 +192,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     first run ``burnin`` steps, then ``warmup`` steps between rounds (finished worlds reset);
     ``sampler(sim, rng)``, if given, sets the states each round instead (actions then uniform in
     [-0.9, 0.9]). ``expert`` defaults to the env's default expert. ``cache`` (default: on
-    unless ``sampler`` or ``expert`` is given) reuses a stored result of the same arguments.
+    unless ``sampler`` or ``layout`` is given) reuses a stored result of the same arguments.
     """
     from icwm_mj.envs.settings import settings_for
 
@@ -201,9 +201,13 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     if resolution is None:
         resolution = settings_for(env).discovery.truth_resolution
     if cache is None:
-        cache = sampler is None and expert is None and layout is None
+        cache = sampler is None and layout is None
     sim = make(env, layout=layout, obs=obs, n_agents=n_agents, batch=n_worlds, seed=seed)
-    key = {"version": VERSION, "env": env, "obs": obs, "n_agents": sim.n_agents,
+    if sampler is None and expert is None:
+        from icwm_mj.experts import load_expert
+        expert = load_expert(env, n_agents=sim.n_agents, obs=obs)
+    expert_id = None if sampler is not None else getattr(expert, "id", type(expert).__name__)
+    key = {"version": VERSION, "expert": expert_id, "env": env, "obs": obs, "n_agents": sim.n_agents,
            "layout_hash": sim.layout.hash, "n_worlds": n_worlds, "rounds": rounds, "warmup": warmup,
            "burnin": burnin, "delta": delta, "atol": atol, "seed": seed, "sigmas": list(sigmas),
            "thresholds": list(thresholds), "resolution": resolution}
@@ -222,12 +226,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     for k in range(n_s, n_in):
         switched[k] = (k - n_s) % sim.action_dim in thr_cols
     source = None
-    expert_id = None
     if sampler is None:
-        if expert is None:
-            from icwm_mj.experts import load_expert
-            expert = load_expert(env, n_agents=sim.n_agents, obs=obs)
-        expert_id = getattr(expert, "id", type(expert).__name__)
         source = _MixtureStates(sim, rng, sigmas, expert)
         source.roll(burnin)
 
@@ -289,7 +288,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
     gain = np.where(acted, resp, 0.0).sum(axis=(0, 2)) / np.maximum(counts, 1)
-    meta = {**key, "expert": expert_id, "sampler": "sigma-mixture" if source is not None else
+    meta = {**key, "sampler": "sigma-mixture" if source is not None else
             getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL,
             "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist()}
     graph = CausalGraph(names_in, sim.schema.names, counts, valid, n_worlds * rounds, meta)
