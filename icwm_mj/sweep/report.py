@@ -237,6 +237,17 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
             out.append(f"| {s} | {t['cells']} | {t['done']} | {t['failed']} | {t['seconds'] / 60:.1f} |")
     dom = max(times, key=lambda s: times[s]["seconds"]) if times else "?"
     out += ["", f"Dominant stage: **{dom}**.", ""]
+    ds_lines = []
+    for c in plan.select("dataset"):
+        rec = store.done_record(c)
+        if rec is not None:
+            o = rec.get("outputs", {})
+            ds_lines.append(f"| {c.label} | {c.config['expert_id']} | {o.get('transitions')} | "
+                            f"`{str(o.get('sha256'))[:16]}` | `{c.key}` |")
+    if ds_lines:
+        out += ["<details><summary>Datasets (expert, transitions, data sha256, cell key)</summary>", "",
+                "| dataset | expert | transitions | sha256 | cell |", "|---|---|---|---|---|", *ds_lines, "",
+                "</details>", ""]
     fails = [(c, store.failure(c)) for c in plan.cells if not store.is_done(c) and store.failure(c)]
     out += ["## Failures", ""]
     if fails:
