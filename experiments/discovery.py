@@ -35,7 +35,7 @@ FIG_METRICS = (("shd", "SHD (binary)"), ("spectral_binary", "spectral (binary)")
                ("frobenius_binary", "Frobenius (binary)"), ("l1_shd", "SHD (soft, κ=1)"),
                ("spectral", "spectral (soft, κ=1)"), ("frobenius", "Frobenius (soft, κ=1)"),
                ("auroc", "AUROC"), ("average_precision", "AP"))
-CSV_FIELDS = ("env", "n_agents", "obs", "sigma", "seed", "algorithm", "profile", "transitions", "episodes",
+CSV_FIELDS = ("env", "n_agents", "obs", "sigma", "seed", "algorithm", "profile", "expert", "transitions", "episodes",
               "seconds", "true_edges", "found_edges", "atypical_entries", "shd", "l1_shd", "frobenius",
               "frobenius_binary", "spectral", "spectral_binary", "normalized_spectral",
               "normalized_spectral_binary", "auroc", "average_precision", "shd_definite", "auroc_definite",
@@ -58,7 +58,7 @@ def read_csv(path: Path) -> list[dict]:
         rows = list(csv.DictReader(f))
     for r in rows:
         for k, v in r.items():
-            if k in ("env", "obs", "algorithm", "profile", "dropped"):
+            if k in ("env", "obs", "algorithm", "profile", "dropped", "expert"):
                 continue
             try:
                 r[k] = float(v)
@@ -109,7 +109,14 @@ def truth_figure(env: str, out: Path) -> Path:
     from icwm_mj.envs.ground_truth import ground_truth_graph
     from icwm_mj.envs.registry import make
 
-    g = ground_truth_graph(env)
+    # the expert the study's datasets were collected with (the truth's states follow it)
+    expert = None
+    for m in sorted(Path("data/discovery").glob(f"{env}/*/full/seed0/*.json")):
+        eid = json.loads(m.read_text()).get("expert_id", "")
+        from icwm_mj.experts import load_expert
+        expert = load_expert(env, kind="scripted" if eid.startswith("scripted") else "default")
+        break
+    g = ground_truth_graph(env, expert=expert)
     sim = make(env)
     v = discovery_view(sim.schema, sim.action_schema)
     f = g.sub("fractions", v.names, v.state_names)
@@ -122,7 +129,7 @@ def truth_figure(env: str, out: Path) -> Path:
         ax.text(j, i, "•", ha="center", va="center", color="red", fontsize=8)
     ax.set_xlabel("output (t+1)")
     ax.set_ylabel("input (t)")
-    ax.set_title(f"{env} ground truth: fraction of states (• typical)")
+    ax.set_title(f"{env} ground truth ({g.meta['expert']}): fraction of states (• typical)", fontsize=9)
     fig.colorbar(im, ax=ax, shrink=0.6)
     p = out / f"truth-{env}.png"
     fig.savefig(p, dpi=110)
@@ -226,6 +233,10 @@ def main(argv: list[str] | None = None) -> None:
         for env in envs:
             runs = Path("data/discovery") / env / args.profile / "runs" / "runs"
             rows = [json.loads(f.read_text()) for f in sorted(runs.glob("*.json"))]
+            for r in rows:        # runs written before rows named their expert: read the dataset's
+                if not r.get("expert"):
+                    m = runs.parents[1] / r["obs"] / f"seed{r['seed']}" / f"train-sigma{r['sigma']:.2f}.json"
+                    r["expert"] = json.loads(m.read_text()).get("expert_id") if m.exists() else None
             if rows:
                 write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
                 truth_figure(env, out)

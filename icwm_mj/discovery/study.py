@@ -225,8 +225,8 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
         if not todo:
             continue
         if obs not in truths:
-            truths[obs] = ground_truth_graph(env, obs=obs, n_agents=n_agents)
             experts[obs] = load_expert(env, n_agents=n_agents, obs=obs)
+            truths[obs] = ground_truth_graph(env, obs=obs, n_agents=n_agents, expert=experts[obs])
         count = prof.train_transitions(env, n, obs)
         spec = CollectSpec(env, "train", obs, n_agents, sigma, transitions=count, seed=seed, batch=prof.batch)
         if keep_data:
@@ -237,7 +237,8 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
             d = discover_dataset(ds, a, s)
             row = {"env": env, "n_agents": n, "obs": obs, "sigma": float(sigma), "seed": int(seed),
                    "algorithm": a, "profile": profile, "transitions": int(ds.n_transitions),
-                   "episodes": int(ds.n_episodes), "seconds": d.seconds, "dropped": d.result["dropped"],
+                   "episodes": int(ds.n_episodes), "expert": ds.manifest.get("expert_id"),
+                   "seconds": d.seconds, "dropped": d.result["dropped"],
                    "settings": dataclasses.asdict(s), **graph_scores(d, truths[obs])}
             if out is not None:
                 from icwm_mj.io import atomic_write_text
