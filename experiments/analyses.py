@@ -45,6 +45,8 @@ FIG_SIGMAS = (0.01, 0.5, 0.99)
 MATRIX_SIGMAS = (0.01, 0.5, 0.99)
 """σ values at which the mask ablation is repeated with the matrix gate (first obs mode only)."""
 UNCERTAINTY_SIGMAS = (0.01, 0.5, 0.99)
+ABLATION_SIGMAS: tuple[float, ...] | None = None
+"""Restrict the mask ablation's retraining to these σ (None: every σ of the sweep; ``--ablation-sigmas``)."""
 MODEL_ORDER = ("icwm", "ricwm", "awm", "cvae", "focus", "bcwm")
 NAMES = {"icwm": "ICWM", "ricwm": "R-ICWM", "awm": "AWM", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM",
          "persistence": "persistence", "linear": "linear"}
@@ -108,10 +110,12 @@ def _write_csv(path: Path, rows: Sequence[dict]) -> None:
 
 
 def _write_summary(ctx, name: str, summary: dict) -> None:
-    """Write ``NAME.json`` and hand the analysis's report section to the context (``report.md``)."""
+    """Write ``NAME.json`` and ``NAME.md`` (its report section) and hand the section to the context
+    (``report.md``)."""
     atomic_write_text(ctx.results_dir / f"{name}.json", json.dumps(summary, indent=1, default=_jsonable))
     title, fn = SECTIONS[name]
     text = fn(ctx, json.loads((ctx.results_dir / f"{name}.json").read_text()))
+    atomic_write_text(ctx.results_dir / f"{name}.md", f"## {title} (`--analysis {name}`)\n\n{text}\n")
     if hasattr(ctx, "add_report_section"):
         ctx.add_report_section(f"{title} (`--analysis {name}`)", text)
 
@@ -563,6 +567,8 @@ def mask_ablation(ctx) -> dict:
     for m in _model_cells(ctx, regime=regime):
         if m.tags["model"] not in ("icwm", "ricwm") or m.tags["sigma"] == 0.0 or "mask" not in m.inputs:
             continue
+        if ABLATION_SIGMAS is not None and m.tags["sigma"] not in ABLATION_SIGMAS:
+            continue
         for arm in abl.MASKS:
             all_rows += ablation_cell(ctx, m, arm, "input")
         if m.tags["model"] == "icwm" and m.tags["obs"] == ctx.profile.obs[0] and m.tags["sigma"] in MATRIX_SIGMAS:
@@ -853,6 +859,17 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(out)
 
 
+def _identical_models(table: Sequence[dict], a: str, b: str) -> list[float]:
+    """σ values at which models a and b have the same error in every condition (to 1e-9)."""
+    out = []
+    for sigma in sorted({r["sigma"] for r in table}):
+        ra = {(r["obs"], r["regime"]): _f(r["model_err"]) for r in table if r["model"] == a and r["sigma"] == sigma}
+        rb = {(r["obs"], r["regime"]): _f(r["model_err"]) for r in table if r["model"] == b and r["sigma"] == sigma}
+        if ra and ra.keys() == rb.keys() and all(abs(ra[k] - rb[k]) <= 1e-9 * max(abs(ra[k]), 1e-300) for k in ra):
+            out.append(sigma)
+    return out
+
+
 def _section_error_density(ctx, s: dict) -> str:
     t = s["table"]
     conds = list(dict.fromkeys((r["obs"], r["regime"]) for r in t))
@@ -923,6 +940,12 @@ def _section_error_density(ctx, s: dict) -> str:
         above = [r for r in t if _f(r["model_r_z"]) > 1]
         claims.append(f"- Paper: in navigation r_z > 1 for every model (the lidar disc). Ours: {len(above)} of {len(t)} "
                       f"rows above 1: {_verdict(len(above) == len(t))}.")
+    same = _identical_models(t, "icwm", "awm")
+    if same:
+        claims.append(f"- ICWM and AWM give identical errors at σ = {', '.join(f'{x:g}' for x in same)}: the discovered "
+                      "PCMCI+ input gate is open (= 1) on every input there (each input drives some output), so ICWM is "
+                      "AWM with the same seeds. The paper's caveat (an input gate cannot express input-by-output "
+                      "sparsity; give_way keeps 94% open) is total here; the matrix-gate ablation is the informative one.")
     claims.append("- The paper's text reads its intervention level both ways (\"a high intervention level means the data "
                   "is more exploratory\", then \"lowering the intervention level from 0.99 to 0.01 ... exploratory data "
                   "is what teaches the model the interaction region\"); we compare by the printed σ label, which "
@@ -932,7 +955,7 @@ def _section_error_density(ctx, s: dict) -> str:
         lines += ["", f"![error density](figures/{s['figure']})", "",
                   f"*Figure (error-density.png): per-cell err over the {ctx.env} geometry (walls grey, doors coloured), "
                   "rows model × σ, columns observation / regime, one log colour scale; magenta squares: the pinned "
-                  "agent of each averaged dataset; dashed cyan: the a-priori interaction zone; gold borders: cells "
+                  "agent of each averaged dataset; dashed cyan: the a-priori interaction zone; gold dots: cells "
                   "flagged by the BH-corrected MMD tests; labels: global err and r_z, persistence's err beside.*"]
     return "\n".join(lines)
 
@@ -1027,9 +1050,11 @@ def _section_mask_ablation(ctx, s: dict) -> str:
     lines += [_md_table(header, body), ""]
     for g in s["groups"]:
         cost, p = _f(g["corruption_cost"]), _f(g["p_corrupted_vs_discovered"])
-        ok = None if p > 0.05 else (cost > 1)
+        direction = None if p > 0.05 else (cost > 1)
+        size = _in(cost, 1.14, 1.48)
         lines.append(f"- {g['env']}/{g['obs']}: paper: corruption costs 1.14–1.48x in five groups (p ≤ 3e-4), give_way/full "
-                     f"marginal (p = 0.10). Ours: {_fmt(cost, 3)}x, p = {_fmt(p, 2)}: {_verdict(ok)}.")
+                     f"marginal (p = 0.10). Ours: {_fmt(cost, 3)}x (95% CI {_fmt(g['cost_ci_low'], 3)}–"
+                     f"{_fmt(g['cost_ci_high'], 3)}), p = {_fmt(p, 2)}: direction {_verdict(direction)}, size {_verdict(size)}.")
         lines.append(f"  Ordering GT ≤ discovered ≤ corrupted: {_verdict(bool(g['ordering_holds']))} "
                      f"(medians {_fmt(g['median_ground_truth'])} / {_fmt(g['median_discovered'])} / {_fmt(g['median_corrupted'])}); "
                      f"corrupted worse than dense (paper: every group): "
@@ -1055,8 +1080,9 @@ def _section_mask_ablation(ctx, s: dict) -> str:
                          f"{_fmt(g['corruption_cost'], 3)}x vs {_fmt(ig[obs]['corruption_cost'], 3)}x with the input gate.")
     for f in s.get("figures", []):
         lines += ["", f"![{f}](figures/{f})", "",
-                  f"*Figure ({f}): (a) relative error by mask and architecture (boxes over σ, seeds and evaluation sets, log "
-                  "scale); (b) the paired corrupted / discovered ratio against training σ, median and IQR.*"]
+                  f"*Figure ({f}): (a) each mask's relative error over the discovered mask's on the same (obs, architecture, "
+                  "σ, seed, evaluation set), boxes per architecture, log scale (1 = discovered); (b) the paired corrupted / "
+                  "discovered ratio against training σ, median and IQR.*"]
     return "\n".join(lines)
 
 
@@ -1096,6 +1122,10 @@ def _section_structure(ctx, s: dict) -> str:
         lines += ["", "Matched pairs, adversarial set: error of each graph model over AWM on the same dataset and seed.", "",
                   _md_table(["model", "median ratio", "95% CI", "Wilcoxon p", "pairs"], body), ""]
         sig_better = [a for a, v in mp.items() if v["wilcoxon_p"] < 0.05 and v["median_ratio"] < 1]
+        if "icwm" in mp and abs(mp["icwm"]["median_ratio"] - 1) < 1e-9 and abs(mp["icwm"]["ci_high"] - mp["icwm"]["ci_low"]) < 1e-9:
+            lines.append("- ICWM / AWM is exactly 1 on every pair: with the fully open discovered input gate ICWM is the "
+                         "same network as AWM, so the graph-vs-no-graph and placebo comparisons are degenerate for ICWM "
+                         "in this env.")
         lines.append(f"- Paper: a graph gives no significant improvement to ICWM, FOCUS or BC-WM and makes R-ICWM worse. "
                      f"Ours: significantly better than AWM: {', '.join(NAMES.get(a, a) for a in sig_better) or 'none'}; "
                      f"R-ICWM ratio {_fmt(mp.get('ricwm', {}).get('median_ratio'), 3)}: "
@@ -1140,19 +1170,23 @@ def _section_uncertainty(ctx, s: dict) -> str:
     if icwm:
         lines.append("- Paper: ICWM's inflation falls with σ, 3.1x (0.01) → 2.0x (0.5) → 1.0x (0.99). Ours: "
                      + ", ".join(f"{_fmt(r['median'], 3)}x (σ={r['sigma']:g})" for r in icwm)
-                     + f": {_verdict(icwm[0]['median'] > icwm[-1]['median'] if len(icwm) > 1 else None)}.")
+                     + f": {_verdict((icwm[0]['median'] > 1.5 and icwm[0]['median'] > icwm[-1]['median']) if len(icwm) > 1 else None)}"
+                     + (" (no inflation at the lowest σ: the OOD clouds are not wider than the ID ones)"
+                        if icwm[0]['median'] <= 1.5 else "") + ".")
     sh = {r["model"]: r["median_share"] for r in s["share"]}
     reg = [sh[m] for m in ("icwm", "awm", "ricwm") if m in sh]
     if reg:
         lines.append(f"- Claim C6 (paper: the median share of dimensions inflating > 1.5x is 14% for ICWM and 20% for AWM, "
                      f"≤ 20%): ours ICWM {_fmt(sh.get('icwm'), 2)}, AWM {_fmt(sh.get('awm'), 2)}, R-ICWM {_fmt(sh.get('ricwm'), 2)}: "
-                     f"{_verdict(max(reg) <= 0.25)}.")
+                     f"{_verdict(max(reg) <= 0.25)}" + (" (trivially: almost no dimension inflates at all)"
+                                                       if max(reg) < 0.05 else "") + ".")
     wt = {w["model"]: w for w in s["widths"]}
     if "cvae" in wt:
         c = wt["cvae"]
         lines.append(f"- Paper: C-VAE saturated, width ≈ 0.9 in and out (median inflation 0.98); regressors 0.04–0.05 ID, "
                      f"0.10–0.11 OOD. Ours: C-VAE {_fmt(c['width_id'])} / {_fmt(c['width_ood'])} (inflation "
-                     f"{_fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the ratio.")
+                     f"{_fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the ratio, "
+                     f"{_verdict(_f(c['width_id']) > 0.5)} on saturation (width ≈ 0.9).")
     po = s.get("share_per_obs", {})
     to = s.get("trend_per_obs", {})
     if ctx.env == "give_way" and to:
@@ -1195,6 +1229,63 @@ def report_sections(ctx) -> str:
                         "pipeline and say nothing about the paper's claims.")
     return "\n\n".join(parts) + ("\n" if parts else "")
 
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m experiments.analyses --env ENV --profile P [--analysis NAME ...]``: run the
+    analyses on the sweep cells finished so far, without running the sweep (safe beside a running
+    ``experiments.run`` on the same store: analysis cells live in their own folders). Writes the
+    analyses' files and ``analyses.md`` (every section) into ``OUT/ENV/PROFILE``."""
+    global ABLATION_SIGMAS, MATRIX_SIGMAS
+    import argparse
+    import time
+
+    from icwm_mj.sweep import CellStore, SweepContext, build_plan, load_profile
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.analyses", description=main.__doc__.splitlines()[0])
+    ap.add_argument("--env", required=True)
+    ap.add_argument("--profile", default="smoke")
+    ap.add_argument("--profile-file", default=None)
+    ap.add_argument("--out", default="runs")
+    ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
+    ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
+                    help="retrain the mask ablation at these σ only (default: all)")
+    ap.add_argument("--matrix-sigmas", nargs="*", type=float, default=None,
+                    help=f"σ of the matrix-gate ablation (default {MATRIX_SIGMAS}; none: skip it)")
+    args = ap.parse_args(argv)
+    if args.ablation_sigmas:
+        ABLATION_SIGMAS = tuple(args.ablation_sigmas)
+    if args.matrix_sigmas is not None:
+        MATRIX_SIGMAS = tuple(args.matrix_sigmas)
+    profile = load_profile(args.env, args.profile, path=args.profile_file)
+    root = Path(args.out)
+    out_dir = root / args.env / args.profile
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pins_path = out_dir / "experts.json"      # the experts experiments.run pinned at the sweep's first run
+    pins = json.loads(pins_path.read_text()) if pins_path.exists() else {}
+    experts = {(k.split("|")[0], int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
+    ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))
+    names = list(ANALYSES) if args.analysis == ["all"] else args.analysis
+    failed = 0
+    for name in names:
+        t0 = time.time()
+        print(f"[analyses] {name} ...", flush=True)
+        try:
+            ANALYSES[name](ctx)
+            print(f"[analyses] {name}: {time.time() - t0:.0f} s", flush=True)
+        except Exception:  # noqa: BLE001 - one failing analysis does not lose the others
+            import traceback
+
+            traceback.print_exc()
+            failed += 1
+    atomic_write_text(out_dir / "analyses.md", f"# {args.env}: out-of-distribution analyses (profile "
+                                               f"`{args.profile}`, cells finished so far)\n\n" + report_sections(ctx))
+    print(f"[analyses] wrote {out_dir / 'analyses.md'}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
 
 __all__ = ["ANALYSES", "error_density", "layout_shift", "load_maps", "map_cell", "mask_ablation", "probe_cell",
            "report_sections", "structure", "uncertainty"]

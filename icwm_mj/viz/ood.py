@@ -3,7 +3,7 @@ where the quantity is spatial.
 
 * :func:`error_density_figure`: per-cell error maps over the layout (walls, doors, goals), rows
   (model, σ) x columns (observation, regime), one shared log colour scale; the pinned agents as
-  magenta squares, the a-priori interaction zone dashed cyan, BH-flagged cells with gold borders.
+  magenta squares, the a-priori interaction zone dashed cyan, BH-flagged cells with a gold dot.
 * :func:`delta_figure`: the shifted-minus-source surface Δ(x, y) over each shifted layout (shared
   symmetric-log diverging scale), cells with no source counterpart hatched and coloured by their raw
   error.
@@ -73,8 +73,8 @@ def _bare(ax: plt.Axes, layout: Layout, title: str) -> None:
 
 def draw_cells(ax: plt.Axes, centres: np.ndarray, values: np.ndarray, resolution: float, cmap, norm,
                flagged: np.ndarray | None = None, hatch: np.ndarray | None = None, zorder: float = 1.5):
-    """Squares of side ``resolution`` at ``centres`` coloured by ``values``; flagged cells get gold
-    borders, ``hatch`` cells a hatch. Returns a ScalarMappable for a colorbar."""
+    """Squares of side ``resolution`` at ``centres`` coloured by ``values``; flagged cells get a gold
+    dot, ``hatch`` cells a hatch. Returns a ScalarMappable for a colorbar."""
     cm = plt.get_cmap(cmap)
     for k, (c, v) in enumerate(zip(np.asarray(centres), np.asarray(values))):
         if not np.isfinite(v):
@@ -82,10 +82,10 @@ def draw_cells(ax: plt.Axes, centres: np.ndarray, values: np.ndarray, resolution
         ax.add_patch(Rectangle((c[0] - resolution / 2, c[1] - resolution / 2), resolution, resolution,
                                facecolor=cm(norm(v)), edgecolor="none", zorder=zorder,
                                hatch="xxx" if hatch is not None and hatch[k] else None))
-    if flagged is not None:
-        for c in np.asarray(centres)[np.asarray(flagged, bool)]:
-            ax.add_patch(Rectangle((c[0] - resolution / 2, c[1] - resolution / 2), resolution, resolution,
-                                   fill=False, edgecolor=FLAG_COLOR, linewidth=0.9, zorder=zorder + 1))
+    if flagged is not None and np.any(flagged):
+        # a gold dot per flagged cell (a border would hide the colour of cells this small)
+        f = np.asarray(centres)[np.asarray(flagged, bool)]
+        ax.scatter(f[:, 0], f[:, 1], s=1.5, color=FLAG_COLOR, marker="s", linewidths=0, zorder=zorder + 1)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
     sm.set_array([])
     return sm
@@ -142,6 +142,7 @@ def error_density_figure(path: str | os.PathLike, layout: Layout, panels: Mappin
             if "label" in p:
                 ax.text(0.01, 0.02, p["label"], transform=ax.transAxes, fontsize=6.5, color="w", zorder=9,
                         bbox=dict(facecolor="k", alpha=0.55, pad=1.2, edgecolor="none"))
+    fig.subplots_adjust(hspace=0.55, wspace=0.15)
     if sm is not None:
         fig.colorbar(sm, ax=axes, shrink=0.8, label="err (dynamic dims, per-dim std units)")
     if title:
@@ -180,6 +181,7 @@ def delta_figure(path: str | os.PathLike, layouts: Mapping[str, Layout], panels:
             if "label" in p:
                 ax.text(0.01, 0.02, p["label"], transform=ax.transAxes, fontsize=6.5, zorder=9,
                         bbox=dict(facecolor="w", alpha=0.7, pad=1.2, edgecolor="none"))
+    fig.subplots_adjust(hspace=0.55, wspace=0.15)
     if sm is not None:
         fig.colorbar(sm, ax=axes, shrink=0.8, label="Δ err (shared cells); raw err on hatched novel cells")
     if title:
@@ -206,10 +208,11 @@ def regions_figure(path: str | os.PathLike, layout: Layout, centres: np.ndarray,
         width = 0.8 / max(1, len(models))
         for mi, m in enumerate(models):
             vals = [medians.get((lay_name, m), {}).get(r, np.nan) for r in regs]
-            ax.bar(np.arange(len(regs)) + mi * width, np.maximum(np.nan_to_num(vals, nan=0.0), 1e-12), width,
+            ax.bar(np.arange(len(regs)) + mi * width, np.nan_to_num(vals, nan=0.0), width,
                    color=MODEL_COLORS.get(m, None), label=m)
         ax.set_xticks(np.arange(len(regs)) + 0.4 - width / 2, regs)
-        ax.set_yscale("log")
+        top = max([v for (ln, _), d in medians.items() if ln == lay_name for v in d.values() if np.isfinite(v)] or [1.0])
+        ax.set_yscale("symlog", linthresh=max(top, 1e-12) * 1e-3)    # |Δ| can be exactly 0 (geometry unchanged)
         ax.set_ylabel("median err" if lay_name == "source" else "median |Δ| / novel err", fontsize=7)
         ax.set_title(lay_name, fontsize=8)
         ax.tick_params(labelsize=7)
@@ -246,29 +249,33 @@ def velocity_split_figure(path: str | os.PathLike, points: Sequence[Mapping], ti
 
 def ablation_figure(path: str | os.PathLike, rows: Sequence[Mapping], curve: Sequence[Mapping], masks: Sequence[str],
                     title: str = "") -> Path:
-    """(a) relative error by mask and architecture (box + points, log y); (b) corrupted / discovered
-    vs σ, median line with IQR band, per (env, obs) group."""
+    """(a) each mask's relative error over the discovered mask's on the same (obs, architecture, σ,
+    seed, evaluation set), per architecture (box + points, log y); (b) corrupted / discovered vs σ,
+    median line with IQR band, per (env, obs) group."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
     archs = sorted({r["arch"] for r in rows})
-    pos = 0
-    ticks, labels = [], []
-    for mask in masks:
+    key = ("env", "obs", "arch", "sigma", "seed", "eval_set")
+    disc = {tuple(r[k] for k in key): r["rel_error"] for r in rows if r["mask"] == "discovered"}
+    short = {"ground_truth": "GT", "discovered": "discovered", "corrupted": "corrupted", "dense": "dense"}
+    width = 0.8 / max(1, len(archs))
+    for mi, mask in enumerate(masks):
         for k, arch in enumerate(archs):
-            v = np.array([r["rel_error"] for r in rows if r["mask"] == mask and r["arch"] == arch], float)
+            v = np.array([r["rel_error"] / disc[tuple(r[q] for q in key)] for r in rows
+                          if r["mask"] == mask and r["arch"] == arch and disc.get(tuple(r[q] for q in key), 0) > 0], float)
             v = v[np.isfinite(v) & (v > 0)]
+            pos = mi + (k - (len(archs) - 1) / 2) * width
+            col = MODEL_COLORS.get(arch, "k")
             if v.size:
-                a.boxplot(v, positions=[pos], widths=0.6, showfliers=False,
-                          medianprops=dict(color=MODEL_COLORS.get(arch, "k")))
-                a.scatter(np.full(v.size, pos) + np.random.default_rng(int(10 * pos)).uniform(-0.2, 0.2, v.size), v, s=4,
-                          color=MODEL_COLORS.get(arch, "k"), alpha=0.5)
-            ticks.append(pos)
-            labels.append(f"{mask}\n{arch}")
-            pos += 1
-        pos += 0.6
-    a.set_xticks(ticks, labels, fontsize=6)
+                a.boxplot(v, positions=[pos], widths=width * 0.8, showfliers=False, medianprops=dict(color=col))
+                a.scatter(np.full(v.size, pos) + np.random.default_rng(mi * 10 + k).uniform(-0.25, 0.25, v.size) * width,
+                          v, s=4, color=col, alpha=0.5)
+    a.set_xticks(range(len(masks)), [short.get(m, m) for m in masks], fontsize=8)
+    a.axhline(1.0, color="k", linestyle=":", linewidth=0.7)
     a.set_yscale("log")
-    a.set_ylabel("relative error MSE / Var", fontsize=8)
-    a.set_title("(a) error by mask", fontsize=9)
+    a.set_ylabel("error / discovered-mask error (paired)", fontsize=8)
+    a.set_title("(a) error by mask, relative to discovered", fontsize=9)
+    a.legend(handles=[plt.Line2D([], [], color=MODEL_COLORS.get(x, "k"), marker="o", linestyle="", label=x)
+                      for x in archs], fontsize=7)
     groups = sorted({(c["env"], c["obs"]) for c in curve})
     for g in groups:
         cs = sorted((c for c in curve if (c["env"], c["obs"]) == g), key=lambda c: c["sigma"])

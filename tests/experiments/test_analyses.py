@@ -79,3 +79,14 @@ def test_rerun_uses_the_cached_cells(analysed):
     assert main(_args(analysed, "--analysis", "error-density")) == 0
     after = sorted((analysed / "cells").glob("analysis-*/*/done.json"))
     assert after == cells and all(p.stat().st_mtime_ns == before[p] for p in after)
+
+
+def test_analyses_main_runs_on_the_finished_cells_only(analysed):
+    from experiments.analyses import main as analyses_main
+
+    n_cells = len(list((analysed / "cells").glob("*/*/done.json")))
+    assert analyses_main(["--env", "give_way", "--profile", "tiny", "--profile-file", str(TINY), "--out",
+                          str(analysed), "--analysis", "structure"]) == 0
+    text = (analysed / "give_way" / "tiny" / "analyses.md").read_text()
+    assert "Structure vs error" in text and "Spatial error density" in text      # earlier sections kept
+    assert len(list((analysed / "cells").glob("*/*/done.json"))) == n_cells      # no sweep cell was run
