@@ -21,6 +21,7 @@ import argparse
 from pathlib import Path
 
 import dataclasses
+import hashlib
 import json
 import time
 
@@ -80,6 +81,14 @@ CELLS = Path("runs/world_models/cells")
 GT_OPEN, GT_CLOSED = 1.0, 0.005
 
 
+def data_digest(env: str, sigma: float, root: Path = DATA) -> str:
+    """sha256 over the manifests of a cell's four datasets (they hold the data's own sha256 and the
+    expert's id), so a cached cell is reused only for the very same data."""
+    d = root / env
+    names = (f"train-sigma{sigma:.2f}", f"val-sigma{sigma:.2f}", "adversarial", "random")
+    return hashlib.sha256(b"".join((d / f"{n}.json").read_bytes() for n in names)).hexdigest()
+
+
 def load_sets(env: str, sigma: float, root: Path = DATA) -> dict[str, Transitions]:
     """train / val / adversarial / random transitions of one (env, sigma) cell."""
     d = root / env
@@ -131,10 +140,12 @@ def model_for(name: str, env: str, sets: dict[str, Transitions], train: TrainCon
     return make_model(spec["kind"], cfg, train), mask
 
 
-def run_cell(env: str, sigma: float, name: str, train: TrainConfig, sets: dict[str, Transitions]) -> dict:
+def run_cell(env: str, sigma: float, name: str, train: TrainConfig, sets: dict[str, Transitions],
+             tag: str = "") -> dict:
     """Train one model (a K = SEEDS ensemble; member k = seed k) and evaluate every member."""
-    path = CELLS / f"{env}-sigma{sigma:.2f}-{name.replace(', ', '-').replace(' ', '_')}.json"
-    key = {"env": env, "sigma": sigma, "model": name, "spec": MODELS[name], "train": dataclasses.asdict(train)}
+    path = CELLS / f"{env}-sigma{sigma:.2f}-{name.replace(', ', '-').replace(' ', '_')}{'-' + tag if tag else ''}.json"
+    key = {"env": env, "sigma": sigma, "model": name, "spec": MODELS[name], "train": dataclasses.asdict(train),
+           "data": data_digest(env, sigma)}
     if path.exists():
         cached = json.loads(path.read_text())
         if cached.get("key") == key:
@@ -162,16 +173,18 @@ def baseline_cell(sets: dict[str, Transitions]) -> dict:
     return out
 
 
-def train_all(envs: tuple[str, ...], sigmas: tuple[float, ...], models: tuple[str, ...], train: TrainConfig) -> dict:
+def train_all(envs: tuple[str, ...], sigmas: tuple[float, ...], models: tuple[str, ...], train: TrainConfig,
+              tag: str = "") -> dict:
     results = {"train_config": dataclasses.asdict(train), "seeds": SEEDS, "cells": []}
     for env in envs:
         for sigma in sigmas:
             sets = load_sets(env, sigma)
-            cell = {"env": env, "sigma": sigma, "n_train": sets["train"].n,
+            cell = {"env": env, "sigma": sigma, "n_train": sets["train"].n, "data": data_digest(env, sigma),
+                    "expert": load_dataset(DATA / env / f"train-sigma{sigma:.2f}.arrow").manifest.get("expert_id"),
                     "n": {s: sets[s].n for s in EVAL_SETS}, "baselines": baseline_cell(sets), "models": {}}
             for name in models:
                 t0 = time.time()
-                cell["models"][name] = run_cell(env, sigma, name, train, sets)
+                cell["models"][name] = run_cell(env, sigma, name, train, sets, tag)
                 r = cell["models"][name]
                 print(f"[{env} σ={sigma}] {name:<24} params {r['n_params']:>6}  val {np.mean(r['sets']['val']['mse']):.3g}"
                       f"  adv {np.mean(r['sets']['adversarial']['mse']):.3g}  ({time.time() - t0:.0f} s)", flush=True)
@@ -323,7 +336,7 @@ def main() -> None:
     out = RESULTS / (f"results-{args.tag}.json" if args.tag else "results.json")
     if args.stage == "train":
         collect_all(envs)
-        results = train_all(envs, sigmas, models, train)
+        results = train_all(envs, sigmas, models, train, args.tag)
         RESULTS.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out, json.dumps(results, indent=1))
     results = json.loads(out.read_text())
