@@ -144,7 +144,9 @@ def claim_c4(r: Results, sweep_models: list[str]) -> dict[str, Any]:
     part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** ICWM or R-ICWM has the lowest median "
              f"adversarial Δ_variance in {wins} of {n_groups} (obs, regime) groups: " + "; ".join(best_lines) +
              f". Paired ICWM vs AWM (same obs, regime, seed): median ratio {_fmt(ratio, 3)}, two-sided Wilcoxon "
-             f"signed-rank p = {_fmt(pw)} over {len(pairs)} pairs. Verdict (b): **{v2}** (agree needs ICWM/R-ICWM "
+             f"signed-rank p = {_fmt(pw)} over {len(pairs)} pairs" + (" (ICWM's and AWM's errors are identical in every pair)" if pairs and np.allclose(pairs, 0.0, atol=1e-9)
+                else "") +
+             f". Verdict (b): **{v2}** (agree needs ICWM/R-ICWM "
              f"best in every group and ICWM significantly below AWM).")
     overall = v1 if v1 == v2 else ("disagree" if "disagree" in (v1, v2) else "inconclusive")
     return {"verdict": overall, "text": part1 + "\n\n" + part2, "parts": {"a": v1, "b": v2}}
