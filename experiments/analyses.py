@@ -44,7 +44,8 @@ FIG_SIGMAS = (0.01, 0.5, 0.99)
 """σ values drawn in the map figures (the paper's rows); every σ of the sweep is tabulated."""
 MATRIX_SIGMAS = (0.01, 0.5, 0.99)
 """σ values at which the mask ablation is repeated with the matrix gate (first obs mode only)."""
-UNCERTAINTY_SIGMAS = (0.01, 0.5, 0.99)
+UNCERTAINTY_SIGMAS = (0.0, 0.01, 0.5, 0.99)
+"""σ of the spine-and-cloud fits (σ = 0: FOCUS and BC-WM)."""
 ABLATION_SIGMAS: tuple[float, ...] | None = None
 """Restrict the mask ablation's retraining to these σ (None: every σ of the sweep; ``--ablation-sigmas``)."""
 MODEL_ORDER = ("icwm", "ricwm", "awm", "cvae", "focus", "bcwm")
@@ -62,10 +63,11 @@ def _settings(ctx) -> dict[str, Any]:
     smoke = ctx.profile.name == "smoke" or bool(getattr(reg, "transitions", None))
     cp = PROFILES["smoke" if smoke else reg.collect_profile]
     # the cloud's autoregressive sampling costs ~1 ms per draw on a busy 2-core machine: the paper's
-    # 1,000 draws of one transition become 250 draws of each of 32 (smoke: 50 of 8)
+    # 1,000 draws of one transition become 200 draws of each of 24 (smoke: 50 of 8); the cloud trains
+    # on at most 4,000 transitions for 15 epochs (early stopping, patience 5)
     return {"per_cell": cp.probe_per_cell, "coarsen": cp.probe_coarsen, "n_permutations": 100 if smoke else 500,
-            "q": 0.05, "n_draws": 50 if smoke else 250, "n_id": 8 if smoke else 32,
-            "n_ood": 8 if smoke else 32, "cloud_epochs": 3 if smoke else 30, "cloud_max_fit": 2000 if smoke else 10000}
+            "q": 0.05, "n_draws": 50 if smoke else 200, "n_id": 8 if smoke else 24,
+            "n_ood": 8 if smoke else 24, "cloud_epochs": 3 if smoke else 15, "cloud_max_fit": 2000 if smoke else 4000}
 
 
 def _cell(name: str, config: dict, inputs: dict):
@@ -109,15 +111,36 @@ def _write_csv(path: Path, rows: Sequence[dict]) -> None:
     atomic_write_text(path, buf.getvalue())
 
 
+def _coverage(ctx) -> str:
+    """Which of the sweep's model cells were finished when the analysis ran."""
+    allm = ctx.cells("model", done=False)
+    done = ctx.cells("model")
+    groups = sorted({(c.tags["obs"], c.tags["regime"]) for c in done})
+    parts = [f"{o}/{r}: σ = {', '.join(f'{x:g}' for x in sorted({c.tags['sigma'] for c in done if (c.tags['obs'], c.tags['regime']) == (o, r)}))}"
+             for o, r in groups]
+    return (f"*Coverage: {len(done)} of the sweep's {len(allm)} model cells were finished "
+            f"({'; '.join(parts) or 'none'}); profile `{ctx.profile.name}`.*")
+
+
 def _write_summary(ctx, name: str, summary: dict) -> None:
     """Write ``NAME.json`` and ``NAME.md`` (its report section) and hand the section to the context
     (``report.md``)."""
+    summary["coverage"] = _coverage(ctx)
     atomic_write_text(ctx.results_dir / f"{name}.json", json.dumps(summary, indent=1, default=_jsonable))
-    title, fn = SECTIONS[name]
-    text = fn(ctx, json.loads((ctx.results_dir / f"{name}.json").read_text()))
-    atomic_write_text(ctx.results_dir / f"{name}.md", f"## {title} (`--analysis {name}`)\n\n{text}\n")
+    text = render_section(ctx, name)
     if hasattr(ctx, "add_report_section"):
+        title, _ = SECTIONS[name]
         ctx.add_report_section(f"{title} (`--analysis {name}`)", text)
+
+
+def render_section(ctx, name: str) -> str:
+    """The Markdown section of analysis ``name`` from its ``NAME.json``; also written to ``NAME.md``."""
+    title, fn = SECTIONS[name]
+    s = json.loads((ctx.results_dir / f"{name}.json").read_text())
+    cov = s.get("coverage", "*Coverage: the models listed are the sweep's cells finished when the analysis ran.*")
+    text = cov + "\n\n" + fn(ctx, s)
+    atomic_write_text(ctx.results_dir / f"{name}.md", f"## {title} (`--analysis {name}`)\n\n{text}\n")
+    return text
 
 
 def _jsonable(o: Any) -> Any:
@@ -743,7 +766,7 @@ def uncertainty(ctx) -> dict:
     fits, table, scene_src = [], [], None
     names = None
     for m in _model_cells(ctx, regime=regime, agents=ctx.profile.agents[0]):
-        if not (m.tags["sigma"] in UNCERTAINTY_SIGMAS or m.tags["sigma"] == 0.0):
+        if m.tags["sigma"] not in UNCERTAINTY_SIGMAS:
             continue
         rows, folder = uncertainty_cell(ctx, m)
         table += rows
@@ -982,7 +1005,7 @@ def _section_layout_shift(ctx, s: dict) -> str:
         if not rng or not sel:
             continue
         md, mp = float(np.median([r["rho_dyn"] for r in sel])), float(np.median([r["rho_pos"] for r in sel]))
-        ok_d, ok_p = _in(md, *rng["rho_dyn"], slack=0.15), _in(mp, *rng["rho_pos"], slack=0.15)
+        ok_d, ok_p = _in(md, *rng["rho_dyn"]), _in(mp, *rng["rho_pos"])
         lines.append(f"- {sh}: paper ρ_dyn in {rng['rho_dyn']}, ρ_pos in {rng['rho_pos']}; ours (median over models, obs, "
                      f"regimes at σ = {sig:g}) ρ_dyn = {_fmt(md, 2)} ({_verdict(ok_d)}), ρ_pos = {_fmt(mp, 2)} "
                      f"({_verdict(ok_p)}).")
@@ -1114,7 +1137,10 @@ def _section_structure(ctx, s: dict) -> str:
                      f"−0.01. Ours: {_fmt(sg['rho_sigma_graph'], 2)}, {_fmt(sg['rho_sigma_ood'], 2)}; given σ "
                      f"{_fmt(sg['rho_graph_ood_given_sigma'], 2)} (p = {_fmt(sg['p_graph_ood_given_sigma'], 2)}): "
                      f"{_verdict(None if not math.isfinite(_f(sg['p_graph_ood_given_sigma'])) else _f(sg['p_graph_ood_given_sigma']) > 0.05)} "
-                     f"that no graph→error link survives conditioning.")
+                     f"that no graph→error link survives conditioning"
+                     + (" (one training dataset per σ: the graph error is a function of σ, so there is no variation "
+                        "left to test given σ; replicates > 1 in the profile would give one)"
+                        if sg.get("graph_determined_by_sigma") else "") + ".")
     mp = s.get("matched_pairs", {})
     if mp:
         body = [[NAMES.get(a, a), _fmt(v["median_ratio"], 3), f"{_fmt(v['ci_low'], 3)}–{_fmt(v['ci_high'], 3)}",
@@ -1122,14 +1148,24 @@ def _section_structure(ctx, s: dict) -> str:
         lines += ["", "Matched pairs, adversarial set: error of each graph model over AWM on the same dataset and seed.", "",
                   _md_table(["model", "median ratio", "95% CI", "Wilcoxon p", "pairs"], body), ""]
         sig_better = [a for a, v in mp.items() if v["wilcoxon_p"] < 0.05 and v["median_ratio"] < 1]
-        if "icwm" in mp and abs(mp["icwm"]["median_ratio"] - 1) < 1e-9 and abs(mp["icwm"]["ci_high"] - mp["icwm"]["ci_low"]) < 1e-9:
+        if "icwm" in mp and abs(mp["icwm"]["median_ratio"] - 1) < 1e-9 and mp["icwm"]["wilcoxon_p"] >= 1:
             lines.append("- ICWM / AWM is exactly 1 on every pair: with the fully open discovered input gate ICWM is the "
                          "same network as AWM, so the graph-vs-no-graph and placebo comparisons are degenerate for ICWM "
                          "in this env.")
-        lines.append(f"- Paper: a graph gives no significant improvement to ICWM, FOCUS or BC-WM and makes R-ICWM worse. "
-                     f"Ours: significantly better than AWM: {', '.join(NAMES.get(a, a) for a in sig_better) or 'none'}; "
-                     f"R-ICWM ratio {_fmt(mp.get('ricwm', {}).get('median_ratio'), 3)}: "
-                     f"{_verdict(not sig_better or None)}.")
+        plain = [a for a in ("icwm", "focus", "bcwm") if a in mp]
+        if plain:
+            lines.append(f"- Paper: receiving a graph gives no significant improvement to ICWM, FOCUS or BC-WM. Ours: "
+                         + ", ".join(f"{NAMES[a]} {_fmt(mp[a]['median_ratio'], 3)} (p = {_fmt(mp[a]['wilcoxon_p'], 2)})" for a in plain)
+                         + f": {_verdict(not any(a in sig_better for a in plain))}.")
+        if "ricwm" in mp:
+            r = mp["ricwm"]
+            worse = r["wilcoxon_p"] < 0.05 and r["median_ratio"] > 1
+            better = r["wilcoxon_p"] < 0.05 and r["median_ratio"] < 1
+            lines.append(f"- Paper: the graph makes R-ICWM measurably worse than AWM. Ours: R-ICWM / AWM = "
+                         f"{_fmt(r['median_ratio'], 3)} (p = {_fmt(r['wilcoxon_p'], 2)}): "
+                         f"{_verdict(True if worse else (False if better else None))}"
+                         + (" (R-ICWM is a different architecture, so this ratio also carries the recurrence, not "
+                            "only the graph)" if better else "") + ".")
     sr = s.get("shift_icwm_over_awm", [])
     if sr:
         body = [[r["shift"], r["obs"], _fmt(r["median_ratio"], 3), f"{_fmt(r['ci_low'], 3)}–{_fmt(r['ci_high'], 3)}",
@@ -1219,11 +1255,10 @@ def report_sections(ctx) -> str:
     """Markdown of every analysis that has run (its ``NAME.json`` in ``ctx.results_dir``): our numbers
     beside the paper's with the statistic and an agree / disagree / inconclusive verdict per claim."""
     parts = []
-    for name, (title, fn) in SECTIONS.items():
-        s = _load(ctx, name)
-        if s is None:
+    for name, (title, _) in SECTIONS.items():
+        if _load(ctx, name) is None:
             continue
-        parts.append(f"## {title} (`--analysis {name}`)\n\n" + fn(ctx, s))
+        parts.append(f"## {title} (`--analysis {name}`)\n\n" + render_section(ctx, name))
     if parts and ctx.profile.name == "smoke":
         parts.insert(0, "> Smoke profile: tiny datasets, 3 epochs, coarse probes; the numbers below exercise the "
                         "pipeline and say nothing about the paper's claims.")
@@ -1236,7 +1271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     analyses on the sweep cells finished so far, without running the sweep (safe beside a running
     ``experiments.run`` on the same store: analysis cells live in their own folders). Writes the
     analyses' files and ``analyses.md`` (every section) into ``OUT/ENV/PROFILE``."""
-    global ABLATION_SIGMAS, MATRIX_SIGMAS
+    global ABLATION_SIGMAS, MATRIX_SIGMAS, UNCERTAINTY_SIGMAS
     import argparse
     import time
 
@@ -1250,6 +1285,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
+    ap.add_argument("--uncertainty-sigmas", nargs="+", type=float, default=None,
+                    help=f"σ of the spine-and-cloud fits (default {UNCERTAINTY_SIGMAS})")
+    ap.add_argument("--render-only", action="store_true",
+                    help="only re-render NAME.md and analyses.md from the NAME.json files already there")
     ap.add_argument("--matrix-sigmas", nargs="*", type=float, default=None,
                     help=f"σ of the matrix-gate ablation (default {MATRIX_SIGMAS}; none: skip it)")
     args = ap.parse_args(argv)
@@ -1257,6 +1296,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ABLATION_SIGMAS = tuple(args.ablation_sigmas)
     if args.matrix_sigmas is not None:
         MATRIX_SIGMAS = tuple(args.matrix_sigmas)
+    if args.uncertainty_sigmas:
+        UNCERTAINTY_SIGMAS = tuple(args.uncertainty_sigmas)
     profile = load_profile(args.env, args.profile, path=args.profile_file)
     root = Path(args.out)
     out_dir = root / args.env / args.profile
@@ -1267,7 +1308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))
     names = list(ANALYSES) if args.analysis == ["all"] else args.analysis
     failed = 0
-    for name in names:
+    for name in ([] if args.render_only else names):
         t0 = time.time()
         print(f"[analyses] {name} ...", flush=True)
         try:

@@ -105,15 +105,25 @@ def partial_spearman(x: Sequence[float], y: Sequence[float], z: Sequence[float])
 
 
 def sigma_conditioning(rows: Iterable[Mapping]) -> dict[str, float]:
-    """σ vs graph error, σ vs OOD error, and graph error vs OOD error given σ (Spearman)."""
+    """σ vs graph error, σ vs OOD error, and graph error vs OOD error given σ (Spearman).
+
+    When the graph error is constant within every σ stratum (one training dataset per σ), it is a
+    function of σ and nothing is left to correlate given σ: the conditional correlation is NaN and
+    ``graph_determined_by_sigma`` is 1.
+    """
     rows = list(rows)
     s = [r["sigma"] for r in rows]
     g = [r["graph_error"] for r in rows]
     o = [r["ood_error"] for r in rows]
     a, b, c = _spearman(s, g), _spearman(s, o), partial_spearman(g, o, s)
+    strata: dict[float, set] = {}
+    for r in rows:
+        strata.setdefault(float(r["sigma"]), set()).add(float(r["graph_error"]))
+    determined = bool(rows) and all(len(v) == 1 for v in strata.values())
     return {"rho_sigma_graph": a.rho, "p_sigma_graph": a.p_value, "rho_sigma_ood": b.rho,
-            "p_sigma_ood": b.p_value, "rho_graph_ood_given_sigma": c.rho, "p_graph_ood_given_sigma": c.p_value,
-            "n": c.n}
+            "p_sigma_ood": b.p_value, "rho_graph_ood_given_sigma": float("nan") if determined else c.rho,
+            "p_graph_ood_given_sigma": float("nan") if determined else c.p_value, "n": c.n,
+            "graph_determined_by_sigma": float(determined)}
 
 
 def matched_pairs(rows: Iterable[Mapping], pair_keys: Sequence[str] = ("env", "obs", "sigma", "seed", "eval_set"),
