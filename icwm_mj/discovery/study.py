@@ -251,7 +251,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
 
 def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRICS) -> list[dict[str, Any]]:
     """Spearman(σ, metric) with its two-sided p-value per env x obs x algorithm x metric, over
-    every run (all seeds)."""
+    every run (all seeds); the p-value is exact (all pairings) for up to 8 runs."""
     from scipy.stats import spearmanr
 
     groups: dict[tuple, list[dict]] = {}
@@ -268,6 +268,10 @@ def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METR
             else:
                 res = spearmanr(sig[ok], v[ok])
                 rho, p = float(res.statistic), float(res.pvalue)
+                if ok.sum() <= 8:   # few runs: the t approximation is off (p -> 0 at |rho| = 1); exact
+                    from scipy.stats import permutation_test
+                    p = float(permutation_test((sig[ok], v[ok]), lambda x, y: spearmanr(x, y).statistic,
+                                               permutation_type="pairings", n_resamples=np.inf).pvalue)
             out.append({"env": env, "obs": obs, "algorithm": alg, "metric": m, "rho": rho, "p": p,
                         "n": int(ok.sum()), "n_sigma": int(np.unique(sig[ok]).size)})
     return out
