@@ -249,6 +249,19 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     return rows
 
 
+def _exact_spearman_p(x: np.ndarray, y: np.ndarray, rho: float) -> float:
+    """Two-sided p of Spearman's rho over every pairing of x with y (n <= 8: at most 40,320)."""
+    from itertools import permutations
+
+    from scipy.stats import rankdata
+
+    rx, ry = rankdata(x), rankdata(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    perms = np.array(list(permutations(range(len(ry)))))
+    null = (ry[perms] @ rx) / (np.linalg.norm(rx) * np.linalg.norm(ry))
+    return float(np.mean(np.abs(null) >= abs(rho) - 1e-12))
+
+
 def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METRICS) -> list[dict[str, Any]]:
     """Spearman(σ, metric) with its two-sided p-value per env x obs x algorithm x metric, over
     every run (all seeds); the p-value is exact (all pairings) for up to 8 runs."""
@@ -269,9 +282,7 @@ def spearman_table(rows: Sequence[dict[str, Any]], metrics: Sequence[str] = METR
                 res = spearmanr(sig[ok], v[ok])
                 rho, p = float(res.statistic), float(res.pvalue)
                 if ok.sum() <= 8:   # few runs: the t approximation is off (p -> 0 at |rho| = 1); exact
-                    from scipy.stats import permutation_test
-                    p = float(permutation_test((sig[ok], v[ok]), lambda x, y: spearmanr(x, y).statistic,
-                                               permutation_type="pairings", n_resamples=np.inf).pvalue)
+                    p = _exact_spearman_p(sig[ok], v[ok], rho)
             out.append({"env": env, "obs": obs, "algorithm": alg, "metric": m, "rho": rho, "p": p,
                         "n": int(ok.sum()), "n_sigma": int(np.unique(sig[ok]).size)})
     return out
