@@ -937,28 +937,30 @@ def _section_error_density(ctx, s: dict) -> str:
         for model in ("icwm", "awm"):
             hi, lo = get(model, 0.99), get(model, 0.01)
             if hi and lo:
-                ok = None if _f(hi["model_p_zone"]) > 0.05 and _f(hi["model_r_z"]) > 1 else (
-                    _f(hi["model_r_z"]) > 1 and _f(hi["model_r_z"]) > _f(lo["model_r_z"]))
+                big = None if _f(hi["model_p_zone"]) > 0.05 else _f(hi["model_r_z"]) > 1
+                small = _f(lo["model_r_z"]) < 1
                 claims.append(f"- Paper: {NAMES[model]} (full, N) carries a large bay ratio at σ = 0.99 "
                               f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.99][1]}) that falls below 1 at σ = 0.01 "
                               f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.01][1]}). Ours: r_z = {_fmt(hi['model_r_z'], 3)} "
-                              f"(p = {_fmt(hi['model_p_zone'], 2)}) at 0.99, {_fmt(lo['model_r_z'], 3)} "
-                              f"(p = {_fmt(lo['model_p_zone'], 2)}) at 0.01: {_verdict(ok)}.")
+                              f"(p = {_fmt(hi['model_p_zone'], 2)}) at 0.99: {_verdict(big)}; {_fmt(lo['model_r_z'], 3)} "
+                              f"(p = {_fmt(lo['model_p_zone'], 2)}) at 0.01: {_verdict(small)}.")
         c, i = get("cvae", 0.99), get("icwm", 0.99)
         if c and i:
             ok = _f(c["model_r_z"]) < _f(i["model_r_z"])
             claims.append(f"- Paper: C-VAE's map is much flatter than the causal models' at σ = 0.99 (bay ratio 2.46 vs "
                           f"ICWM 48.96). Ours: C-VAE r_z = {_fmt(c['model_r_z'], 3)} vs ICWM {_fmt(i['model_r_z'], 3)}: "
                           f"{_verdict(ok)}.")
-        lo, hi = get("icwm", 0.01), get("icwm", 0.99)
-        if lo and hi:
-            claims.append(f"- Global error: the paper's give_way ICWM err is 28.4 at σ = 0.99 and 19.9 at 0.01 (full, N); "
-                          f"ours {_fmt(hi['model_err'])} and {_fmt(lo['model_err'])}. The paper's absolute level (err ≈ 10-90, "
-                          f"i.e. 3-10 std per dimension) is not reproduced: our models are within "
-                          f"{_fmt(math.sqrt(max(_f(hi['model_err']), 1e-12)), 2)} std at σ = 0.99 and persistence scores "
-                          f"{_fmt(hi['persistence_err'])} on the same probes, so the paper's err units (or its normalizing "
-                          f"std) differ from Eq. (err-dyn) as written; only within-table comparisons carry over: "
-                          f"**disagree** on the level, ratios compared above.")
+        levels = []
+        for sigma in (0.99, 0.5, 0.01):
+            r = get("icwm", sigma)
+            pv = PAPER_ED_GIVE_WAY[("full", "normal")]["icwm"][sigma][0]
+            if r:
+                ok = 1 / 3 <= _f(r["model_err"]) / pv <= 3
+                levels.append(f"σ = {sigma:g}: ours {_fmt(r['model_err'])} vs paper {pv} ({_verdict(ok)}, within 3x; "
+                              f"persistence {_fmt(r['persistence_err'])}, linear {_fmt(r['linear_err'])})")
+        if levels:
+            claims.append("- Global error level, ICWM full/N (Eq. err-dyn normalized by the training targets' std, so it "
+                          "compares within an env only): " + "; ".join(levels) + ".")
     if ctx.env == "navigation":
         above = [r for r in t if _f(r["model_r_z"]) > 1]
         claims.append(f"- Paper: in navigation r_z > 1 for every model (the lidar disc). Ours: {len(above)} of {len(t)} "
