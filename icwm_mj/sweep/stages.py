@@ -97,14 +97,10 @@ def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str
 
 def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
     from icwm_mj.envs.ground_truth import ground_truth_graph
-    from icwm_mj.experts import load_expert
 
     c = cell.config
-    expert = load_expert(c["env"], n_agents=c["n_agents"], obs=c["obs"], kind=c["expert_id"].split("/")[0])
-    if expert.id != c["expert_id"]:
-        raise RuntimeError(f"expert: planned with {c['expert_id']!r}, loaded {expert.id!r}; re-plan with --refresh-experts")
     g = ground_truth_graph(c["env"], obs=c["obs"], n_agents=c["n_agents"], n_states=c["n_states"],
-                           n_worlds=c["n_worlds"], seed=c["seed"], expert=expert)
+                           n_worlds=c["n_worlds"], seed=c["seed"])
     g.save(folder / "truth.json")
     adj = truth_adjacency(g)
     return {"edges": int(adj.sum()), "n_samples": int(g.n_samples)}
