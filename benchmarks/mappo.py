@@ -68,9 +68,9 @@ def torchrl_reference(cfg):
     obs_dim = env.observation_spec["agents", "observation"].shape[-1]
     act_spec = env.full_action_spec_unbatched
     actor_net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * env.full_action_spec["agents", "action"].shape[-1], n_agents=env.n_agents,
-                      centralized=False, share_params=False, depth=cfg.actor_depth, num_cells=cfg.actor_cells,
-                      activation_class=nn.ReLU),
+        MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2 * env.full_action_spec["agents", "action"].shape[-1],
+                      n_agents=env.n_agents, centralized=False, share_params=False, depth=cfg.actor_depth,
+                      num_cells=cfg.actor_cells, activation_class=nn.ReLU),
         NormalParamExtractor())
     policy = ProbabilisticActor(
         module=TensorDictModule(actor_net, in_keys=[("agents", "observation")],

@@ -33,8 +33,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m experiments.run", description=__doc__.splitlines()[0])
     ap.add_argument("--env", required=True, choices=("navigation", "give_way", "two_door"))
-    ap.add_argument("--profile", default="smoke", help="preset in experiments/profiles/ENV.toml (smoke|paper|paper-high)")
-    ap.add_argument("--profile-file", default=None, help="another profile TOML instead of experiments/profiles/ENV.toml")
+    ap.add_argument("--profile", default="smoke",
+                    help="preset in experiments/profiles/ENV.toml (smoke|paper|paper-high)")
+    ap.add_argument("--profile-file", default=None,
+                    help="another profile TOML instead of experiments/profiles/ENV.toml")
     ap.add_argument("--agents", type=int, nargs="+", default=None, help="restrict agent counts (navigation: 2 3 4)")
     ap.add_argument("--obs", nargs="+", default=None, help="restrict observation modes")
     ap.add_argument("--executor", default="local", choices=("local", "ray", "serial"))
@@ -122,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 indent=1))
     rates = measured_rates([root, *map(Path, args.rates_from)])
     text, info = describe(plan, store, rates, args.workers)
-    command = "python -m experiments.run " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = "python -m experiments.run " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     print(f"[run] {args.env}/{args.profile}: {len(plan.cells)} cells ({plan.counts()}), planned in "
           f"{time.time() - t_plan:.1f} s; store {root / 'cells'}")
     print(text)
@@ -163,9 +166,8 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     rows = build_rows(plan, store)
     ctx = None
     if args.analysis:
-        from icwm_mj.sweep.context import SweepContext
-
         from experiments.analyses import ANALYSES
+        from icwm_mj.sweep.context import SweepContext
 
         ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
         names = list(ANALYSES) if args.analysis == "all" else [args.analysis]

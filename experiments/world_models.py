@@ -18,12 +18,11 @@ Every stage reuses finished work (datasets are verified by hash; trained cells a
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
 import dataclasses
 import hashlib
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -186,7 +185,8 @@ def train_all(envs: tuple[str, ...], sigmas: tuple[float, ...], models: tuple[st
                 t0 = time.time()
                 cell["models"][name] = run_cell(env, sigma, name, train, sets, tag)
                 r = cell["models"][name]
-                print(f"[{env} σ={sigma}] {name:<24} params {r['n_params']:>6}  val {np.mean(r['sets']['val']['mse']):.3g}"
+                print(f"[{env} σ={sigma}] {name:<24} params {r['n_params']:>6}  "
+                      f"val {np.mean(r['sets']['val']['mse']):.3g}"
                       f"  adv {np.mean(r['sets']['adversarial']['mse']):.3g}  ({time.time() - t0:.0f} s)", flush=True)
             results["cells"].append(cell)
     return results
@@ -223,7 +223,8 @@ def table(results: dict) -> str:
                          f"| {_f(e['val'][bname]['mse'][0])} | {e['val'][bname]['persistence_normalized'][0]:.3f} "
                          f"| {e['val'][bname]['mse'][0] / lin_val:.2f} | | {_f(e['adversarial'][bname]['mse'][0])} "
                          f"| {e['adversarial'][bname]['persistence_normalized'][0]:.3f} "
-                         f"| {_f(e['random'][bname]['mse'][0])} | {e['random'][bname]['persistence_normalized'][0]:.3f} |")
+                         f"| {_f(e['random'][bname]['mse'][0])} "
+                         f"| {e['random'][bname]['persistence_normalized'][0]:.3f} |")
         for name, r in cell["models"].items():
             s = r["sets"]
             val = np.asarray(s["val"]["mse"])

@@ -17,8 +17,9 @@ The server listens on 127.0.0.1 unless ``--host`` says otherwise, refuses a port
 ``--record`` / ``--html`` nothing is served: the replay is written (the HTML is self-contained and
 opens from disk). ``--density`` replays grid-probe error maps of one model per σ over the scene,
 σ as the timeline: computed from ``--model`` checkpoints on the probes, or read from the analyses'
-error-map cells (``--maps``, ``maps.npz``); the probes give the scene. ``--screenshot OUT.png`` (with ``--html``) photographs the HTML in headless
-Chromium. Errors (bad path, unknown file kind, busy port) exit with status 2 and one line.
+error-map cells (``--maps``, ``maps.npz``); the probes give the scene. ``--screenshot OUT.png`` (with
+``--html``) photographs the HTML in headless Chromium. Errors (bad path, unknown file kind, busy port) exit
+with status 2 and one line.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="world-model checkpoint; with --density repeat it, one per sigma")
     p.add_argument("--episode", type=int, default=0, help="episode to record / show first (default 0)")
     p.add_argument("--record", type=Path, metavar="OUT.viser", help="write a .viser recording instead of serving")
-    p.add_argument("--html", type=Path, metavar="OUT.html", help="write a self-contained HTML replay instead of serving")
+    p.add_argument("--html", type=Path, metavar="OUT.html",
+                   help="write a self-contained HTML replay instead of serving")
     p.add_argument("--screenshot", type=Path, metavar="OUT.png", help="with --html: a headless-Chromium PNG of it")
     p.add_argument("--fps", type=float, default=10.0, help="replay frames per second (default 10)")
     p.add_argument("--trail", type=int, default=30, help="trail length in steps (default 30; 0: none)")
@@ -138,7 +140,7 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
     maps = maps_from_models(probes, load_models(specs))
     record_density(layout, maps, html_out=work / "give_way_density.html", seconds_per_frame=2.0)
     rows = []
-    for k, m in enumerate(maps):        # one still per σ (same colour scale: the other maps ride along hidden)
+    for k, _m in enumerate(maps):       # one still per σ (same colour scale: the other maps ride along hidden)
         html = record_density(layout, maps[k:] + maps[:k], html_out=work / f"give_way_density_{k}.html",
                               seconds_per_frame=60.0)["html"]
         png = screenshot(html.resolve().as_uri(), work / f"give_way_density_{k}.png", wait_s=10.0)
@@ -161,8 +163,14 @@ def run(args) -> int:
     _check_outputs(args)
     headless = args.record is not None or args.html is not None
     if args.density:
-        from icwm_mj.viz.density import (DensityServer, load_models, load_probes, maps_from_analyses,
-                                         maps_from_models, record_density)
+        from icwm_mj.viz.density import (
+            DensityServer,
+            load_models,
+            load_probes,
+            maps_from_analyses,
+            maps_from_models,
+            record_density,
+        )
 
         if args.path is not None:
             raise ViewError("--density takes probe datasets, not a PATH")

@@ -1,15 +1,16 @@
 """Grid probes for the error-density maps (paper, Appendix "World-Model Spatial Error Density").
 
-One agent is pinned on its goal (two_door: in front of the goal door, the blue one); the swept agent is placed at rest at every reachable cell of
-``Layout.reachable_grid(resolution)`` and every agent takes uniform random actions (the pinned
-one's are zero: it is held). Each cell gets exactly ``per_cell`` transitions, recorded as
+One agent is pinned on its goal (two_door: in front of the goal door, the blue one); the swept agent is placed
+at rest at every reachable cell of ``Layout.reachable_grid(resolution)`` and every agent takes uniform random
+actions (the pinned one's are zero: it is held). Each cell gets exactly ``per_cell`` transitions, recorded as
 ``per_cell`` one-step episodes starting at the cell centre, so every transition's state lies in
 its cell and coverage is equal everywhere. One dataset per choice of pinned agent.
 
 The configuration is fixed across cells: the goals (and, with more than two agents, the start
 positions of the agents neither pinned nor swept) come from one seeded reset. Cells where the
 swept agent would overlap the pinned or another fixed agent (centre distance < 2 r) cannot be
-occupied and are left out, as are cells inside a door closed at the start (two_door); the manifest lists the cells used and the number left out.
+occupied and are left out, as are cells inside a door closed at the start (two_door); the manifest lists the
+cells used and the number left out.
 Episode ``e`` starts in cell ``cells[e // per_cell]``.
 """
 
@@ -118,7 +119,8 @@ def _closed_door_cells(sim: Sim, centres: np.ndarray) -> np.ndarray:
     return hit
 
 
-def probe_cells(layout: Layout, resolution: float, blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def probe_cells(layout: Layout, resolution: float,
+                blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Cells ``(k, 2)`` as (iy, ix), their centres ``(k, 2)`` as (x, y), the grid flag array and the
     number of reachable cells left out because an agent at ``blocked`` (m, 2) occupies them."""
     xs, ys, reach = layout.reachable_grid(resolution)
@@ -133,7 +135,8 @@ def probe_cells(layout: Layout, resolution: float, blocked: np.ndarray) -> tuple
 def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progress: bool = True) -> Dataset:
     """Collect the grid probe of ``spec`` (not saved)."""
     lay = resolve_layout(spec.env, layout, spec.n_agents)
-    env_seed, policy_seed = derive_seeds(spec.seed, f"{spec.env}/n{lay.n_agents}/{spec.obs}/probe/{spec.pinned}-{spec.sweep}")
+    env_seed, policy_seed = derive_seeds(spec.seed,
+                                         f"{spec.env}/n{lay.n_agents}/{spec.obs}/probe/{spec.pinned}-{spec.sweep}")
     sim = make(spec.env, layout=lay, obs=spec.obs, batch=spec.batch, seed=env_seed)
     res = spec.resolution if spec.resolution is not None else probe_resolution(lay)
     goals, positions = _fixed_configuration(sim)
@@ -169,7 +172,8 @@ def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progre
         "max_steps": 1, "config": {"spec": dataclasses.asdict(spec), "layout_hash": lay.hash},
         "probe": {"pinned": spec.pinned, "sweep": spec.sweep, "per_cell": spec.per_cell, "resolution": res,
                   "grid_shape": list(reach.shape), "cells": cells.tolist(), "centres": centres.tolist(),
-                  "left_out_cells": left_out, "goals": goals.tolist(), "pin_position": held.tolist(), "fixed_positions": positions.tolist()},
+                  "left_out_cells": left_out, "goals": goals.tolist(), "pin_position": held.tolist(),
+                  "fixed_positions": positions.tolist()},
     }
     return Dataset(states=eps.states, obs=eps.obs, actions=eps.actions, rewards=eps.rewards,
                    terminated=eps.terminated, truncated=eps.truncated, random=eps.random,

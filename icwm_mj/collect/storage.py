@@ -281,5 +281,6 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
         offsets=offsets, schema=schema, action_schema=action_schema, manifest=manifest)
     if ds.n_episodes != manifest["episodes"] or ds.n_transitions != manifest["transitions"]:
         raise DatasetFileError(path, "transitions", f"file holds {ds.n_episodes} episodes / {ds.n_transitions} "
-                                                    f"transitions, manifest says {manifest['episodes']} / {manifest['transitions']}")
+                                                    f"transitions, manifest says {manifest['episodes']} / "
+                                                    f"{manifest['transitions']}")
     return ds

@@ -267,6 +267,7 @@ class StackedMLP(nn.Module):
         (N, n * d) for a centralised one (no transposes, so no copies, forward or backward)."""
         m = self.mlp
         first = True
+        h = x   # running activation (the first layer is always Linear, so x itself is never activated in place)
         for layer, linear in self._layers:
             if not linear:
                 h = torch.relu_(h) if isinstance(layer, nn.ReLU) else layer(h)   # relu in place: no copy

@@ -66,8 +66,19 @@ from torch import nn
 
 from icwm_mj.envs import make
 from icwm_mj.experts import checkpoint_dir, checkpoint_tag
-from icwm_mj.experts.mappo import (BINARY_ACTIONS, PAPER, ActionHead, Dims, MappoConfig, MappoExpert, StackedMLP,
-                                   actor_mlp, build_actor, build_critic, policy_bytes)
+from icwm_mj.experts.mappo import (
+    BINARY_ACTIONS,
+    PAPER,
+    ActionHead,
+    Dims,
+    MappoConfig,
+    MappoExpert,
+    StackedMLP,
+    actor_mlp,
+    build_actor,
+    build_critic,
+    policy_bytes,
+)
 from icwm_mj.experts.score import evaluate_expert
 from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write_manifest
 
@@ -426,8 +437,8 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         blob = {"config": asdict(cfg), "env": [env, n_agents, obs], "iteration": iteration, "frames": done_frames,
                 "bc_frames": bc_frames, "actor": {k: v.clone() for k, v in lrn.actor.state_dict().items()},
                 "critic": {k: v.clone() for k, v in lrn.critic.state_dict().items()},
-                "optim": lrn.optim.state_dict(), "rows": rows, "best": best, "best_at": best_at, "seconds": time.time() - t0,
-                "commands": commands}
+                "optim": lrn.optim.state_dict(), "rows": rows, "best": best, "best_at": best_at,
+                "seconds": time.time() - t0, "commands": commands}
         buf = io.BytesIO()
         torch.save(blob, buf)
         atomic_write_bytes(state_path, buf.getvalue())
@@ -541,7 +552,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = replace(PAPER[a.env], **over)
     if cfg.worlds * cfg.rollout_steps % cfg.minibatch:
         p.error(f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = {cfg.worlds * cfg.rollout_steps}")
-    command = "python -m icwm_mj.experts.train " + " ".join(shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
+    command = "python -m icwm_mj.experts.train " + " ".join(
+        shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
     try:
         m = train(a.env, n_agents=a.agents, obs=a.obs, frames=a.frames, out=a.out, seed=a.seed, cfg=cfg,
                   final_episodes=a.final_episodes, command=command, progress=not a.no_progress)

@@ -121,10 +121,12 @@ class Transitions:
         states = np.asarray(states, dtype=np.float64)
         actions = np.asarray(actions, dtype=np.float64)
         if states.ndim != 3 or actions.ndim != 3:
-            raise DatasetError(f"states/actions: expected (episodes, steps, vars), got {states.shape} and {actions.shape}")
+            raise DatasetError(f"states/actions: expected (episodes, steps, vars), "
+                               f"got {states.shape} and {actions.shape}")
         e, t1, d_s = states.shape
         if actions.shape[:2] != (e, t1 - 1):
-            raise DatasetError(f"actions: expected shape ({e}, {t1 - 1}, d_a) for states {states.shape}, got {actions.shape}")
+            raise DatasetError(f"actions: expected shape ({e}, {t1 - 1}, d_a) for states {states.shape}, "
+                               f"got {actions.shape}")
         t = t1 - 1
         ids = np.repeat(np.arange(e, dtype=np.int64) + episode_offset, t)
         return cls(states[:, :-1].reshape(e * t, d_s), actions.reshape(e * t, -1),

@@ -540,7 +540,8 @@ def validate(layout: Layout) -> None:
         raise LayoutError("n_agents", f"expected an integer, got {n!r}")
     if not lo_n <= n <= hi_n:
         span = f"exactly {lo_n}" if lo_n == hi_n else f"{lo_n} to {hi_n}"
-        raise LayoutError("n_agents", f"env {layout.env!r} takes {span} agents, got {n if abs(n) < 10**9 else f'{n:.3g}'}")
+        raise LayoutError("n_agents",
+                          f"env {layout.env!r} takes {span} agents, got {n if abs(n) < 10**9 else f'{n:.3g}'}")
     r = layout.agent_radius
     if isinstance(r, bool) or not isinstance(r, (int, float)) or not (MIN_RADIUS <= r <= MAX_RADIUS):
         raise LayoutError("agent_radius", f"must be a number in [{MIN_RADIUS}, {MAX_RADIUS}] m, got {r!r}")
@@ -562,7 +563,8 @@ def validate(layout: Layout) -> None:
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= MAX_COORD:
                     raise LayoutError(f"{where}.{end}[{a}]", f"must be a number within +-{MAX_COORD:g} m, got {v!r}")
         if not (rect.hi[0] > rect.lo[0] and rect.hi[1] > rect.lo[1]):
-            raise LayoutError(f"{where}.hi", f"degenerate rectangle: hi {rect.hi} must exceed lo {rect.lo} on both axes")
+            raise LayoutError(f"{where}.hi",
+                              f"degenerate rectangle: hi {rect.hi} must exceed lo {rect.lo} on both axes")
         if where != "bounds" and not _inside(layout.bounds, rect):
             raise LayoutError(where, f"rectangle {rect.lo}..{rect.hi} reaches outside bounds "
                               f"{layout.bounds.lo}..{layout.bounds.hi}")
@@ -668,7 +670,7 @@ def validate(layout: Layout) -> None:
             cache[region] = _source_labels(layout, xs, ys, free, labels, region)
         return cache[region]
 
-    for i, s in enumerate(spawn_of):
+    for _i, s in enumerate(spawn_of):
         if not comps(s):
             raise LayoutError(f"spawn[{layout.spawn.index(s)}]", "no free cell of the grid reachable from this region")
     if layout.env == "two_door":

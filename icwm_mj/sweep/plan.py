@@ -17,7 +17,7 @@ from typing import Any, Iterable
 
 from icwm_mj.sweep.cells import Cell, CellStore
 from icwm_mj.sweep.profile import SweepProfile
-from icwm_mj.sweep.stages import EVAL_SETS, STAGE_ORDER
+from icwm_mj.sweep.stages import STAGE_ORDER
 
 EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
 MASKED_BINARY = ("focus", "bcwm")
@@ -163,7 +163,8 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
 DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2-core machine, niced)
     # dataset: seconds per transition at batch 64 (measured: give_way 0.44 ms, navigation MAPPO 0.93 ms,
     # two_door scripted 0.34 ms)
-    "dataset": {"give_way": 4.4e-4, "navigation": 9.5e-4, "two_door": 3.5e-4}, "truth": 2e-3, "discovery": 2e-4, "baseline": 3e-6, "evaluate": 1.0,
+    "dataset": {"give_way": 4.4e-4, "navigation": 9.5e-4, "two_door": 3.5e-4}, "truth": 2e-3, "discovery": 2e-4,
+    "baseline": 3e-6, "evaluate": 1.0,
     # model: seconds per (training row x epoch x member), K = 5 batched, batch 128, measured on give_way 30k
     "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5},
 }

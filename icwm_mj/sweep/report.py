@@ -5,10 +5,8 @@ C3 / C4 / C5 tested on the results table, each with its numbers, its test and a 
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
-from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +16,8 @@ from scipy import stats
 from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 from icwm_mj.sweep.results import Results
-from icwm_mj.sweep.stats import stratified_spearman, verdict
 from icwm_mj.sweep.stages import STAGE_ORDER
+from icwm_mj.sweep.stats import stratified_spearman, verdict
 
 ALPHA = 0.05
 
@@ -126,7 +124,7 @@ def claim_c4(r: Results, sweep_models: list[str]) -> dict[str, Any]:
         ranked = ", ".join(f"{m} {_fmt(v)}" for m, v in sorted(med.items(), key=lambda kv: kv[1]))
         best_lines.append(f"{obs}/{regime}: best {best} ({ranked})")
     pairs = []
-    for (obs, regime, seed), g in h.groups("obs", "regime", "seed"):
+    for (_obs, _regime, _seed), g in h.groups("obs", "regime", "seed"):
         ic, aw = g.where(model="icwm")["value"], g.where(model="awm")["value"]
         if len(ic) == 1 and len(aw) == 1 and ic[0] > 0 and aw[0] > 0:
             pairs.append(np.log(ic[0] / aw[0]))
@@ -144,8 +142,9 @@ def claim_c4(r: Results, sweep_models: list[str]) -> dict[str, Any]:
     part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** ICWM or R-ICWM has the lowest median "
              f"adversarial Δ_variance in {wins} of {n_groups} (obs, regime) groups: " + "; ".join(best_lines) +
              f". Paired ICWM vs AWM (same obs, regime, seed): median ratio {_fmt(ratio, 3)}, two-sided Wilcoxon "
-             f"signed-rank p = {_fmt(pw)} over {len(pairs)} pairs" + (" (ICWM's and AWM's errors are identical in every pair)" if pairs and np.allclose(pairs, 0.0, atol=1e-9)
-                else "") +
+             f"signed-rank p = {_fmt(pw)} over {len(pairs)} pairs" +
+             (" (ICWM's and AWM's errors are identical in every pair)"
+              if pairs and np.allclose(pairs, 0.0, atol=1e-9) else "") +
              f". Verdict (b): **{v2}** (agree needs ICWM/R-ICWM "
              f"best in every group and ICWM significantly below AWM).")
     overall = v1 if v1 == v2 else ("disagree" if "disagree" in (v1, v2) else "inconclusive")
@@ -179,11 +178,11 @@ def claim_c5(r: Results) -> dict[str, Any]:
         v = "disagree"
     else:
         v = "inconclusive"
-    text = (f"Spearman of the graph error of each model's training dataset (PCMCI+ graph; AWM never sees it) and "
-            f"its adversarial Δ_variance, within cells, pooled as the n-weighted mean ρ with a within-cell "
-            f"permutation p (the paper's cell: env, observation, σ, architecture; its pooled values: +0.59 before, "
-            f"-0.01 after, AWM +0.69). Within a σ cell graph error varies only across sample regimes and "
-            f"replicates, so the 'after' test has few points per cell here.\n\n" + "\n".join(lines) +
+    text = ("Spearman of the graph error of each model's training dataset (PCMCI+ graph; AWM never sees it) and "
+            "its adversarial Δ_variance, within cells, pooled as the n-weighted mean ρ with a within-cell "
+            "permutation p (the paper's cell: env, observation, σ, architecture; its pooled values: +0.59 before, "
+            "-0.01 after, AWM +0.69). Within a σ cell graph error varies only across sample regimes and "
+            "replicates, so the 'after' test has few points per cell here.\n\n" + "\n".join(lines) +
             f"\n\nPer-cell 'after' ρ, AWM vs graph-informed models: Mann-Whitney p = {_fmt(mw)}. "
             f"Agree needs a significant positive ρ before, |ρ| < 0.2 and p ≥ {ALPHA} after with ≥ 4 cells and "
             f"≥ 20 points, and AWM showing the 'before' association too; disagree: a significant positive ρ after.")
@@ -227,8 +226,9 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
            "", "## Plan", "",
            f"σ ∈ {list(p.sigmas)} (+ σ = 0 for {', '.join(p.sigma0_models) or '—'}); observation {list(p.obs)}; "
            f"agents {list(p.agents)}; regimes " + ", ".join(
-               f"{g.name} ({', '.join(sorted({str(c.tags['transitions']) for c in plan.select('dataset', kind='train', regime=g.name)}))}"
-               f" transitions per dataset)" for g in p.regimes) +
+               f"{g.name} (" + ", ".join(sorted({str(c.tags["transitions"])
+                                                 for c in plan.select("dataset", kind="train", regime=g.name)}))
+               + " transitions per dataset)" for g in p.regimes) +
            f"; models {list(p.models)}; K = {p.seeds} seeds per ensemble; discovery {list(p.algorithms)} "
            f"(models get the {p.model_mask} mask); {p.epochs} epochs ({p.epochs_by_model}); evaluation sets "
            f"{list(p.eval_sets)} of {p.eval_episodes} episodes.", "",

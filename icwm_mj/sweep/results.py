@@ -97,7 +97,7 @@ def build_rows(plan: Plan, store: CellStore) -> list[dict[str, Any]]:
                 evals.append((c, model_cell, r))
     # σ = 0.5 references for rel_sigma05: same (obs, agents, regime, replicate, model, seed, set)
     ref: dict[tuple, float] = {}
-    for c, mc, r in evals:
+    for c, _mc, r in evals:
         t = c.tags
         if t["sigma"] == 0.5:
             ref[(t["obs"], t["agents"], t["regime"], t["replicate"], t["model"], r["member"], r["eval_set"])] = r["mse"]
@@ -116,7 +116,7 @@ def build_rows(plan: Plan, store: CellStore) -> list[dict[str, Any]]:
         rm = ref.get(k)
         rel = r["mse"] / rm - 1 if rm else float("nan")
 
-        def brel(b, name):
+        def brel(b, name, t=t, r=r):   # called within this iteration only: binds its t and r
             if b is None:
                 return None
             ref_b = base_ref.get((t["obs"], t["agents"], t["regime"], t["replicate"], name, r["eval_set"]))
@@ -209,7 +209,8 @@ class Results:
         return Results({k: c[keep] for k, c in self.columns.items()})
 
     def unique(self, name: str) -> list:
-        vals = [v for v in self.columns[name] if v is not None and v != "" and not (isinstance(v, float) and np.isnan(v))]
+        vals = [v for v in self.columns[name]
+                if v is not None and v != "" and not (isinstance(v, float) and np.isnan(v))]
         return sorted(set(vals), key=lambda x: (str(type(x)), x))
 
     def groups(self, *names: str):

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -145,8 +144,8 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
              meta=np.asarray(json.dumps(meta)))
     atomic_write_bytes(folder / "mask.npz", buf.getvalue())
     atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
-    return {"discovery_seconds": seconds, "settings": dataclasses.asdict(settings), "edges": int(np.asarray(mask.binary).sum()),
-            "graph_error": scores.get("normalized_spectral")}
+    return {"discovery_seconds": seconds, "settings": dataclasses.asdict(settings),
+            "edges": int(np.asarray(mask.binary).sum()), "graph_error": scores.get("normalized_spectral")}
 
 
 def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:

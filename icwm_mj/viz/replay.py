@@ -472,7 +472,8 @@ def record_replay(source: Source, *, viser_out: str | Path | None = None, html_o
     try:
         set_camera(server, source.geom)
         truth = SceneDrawer(server.scene, source.geom, prefix="/truth", trail=trail)
-        pred = SceneDrawer(server.scene, source.geom, prefix="/model", ghost=True) if ep.predictions is not None else None
+        pred = (SceneDrawer(server.scene, source.geom, prefix="/model", ghost=True)
+                if ep.predictions is not None else None)
         (x0, _), (_, y1) = source.geom.extent
         label = server.scene.add_label("/caption", frame_label(source, episode, 0), position=(x0, y1 + 0.05, 0.45),
                                        anchor="bottom-left")
@@ -562,5 +563,5 @@ def wait_forever(closer: Callable[[], None]) -> int:
 
 
 __all__ = ["ViewError", "Episode", "Source", "load_source", "attach_model", "panel_values", "panel_markdown",
-           "ReplayServer", "RecordingServer", "record_replay", "read_recording", "decode_recording", "recorded_positions",
-           "embedded_recording", "check_port_free", "start_viser", "DEFAULT_HOST", "DEFAULT_PORT"]
+           "ReplayServer", "RecordingServer", "record_replay", "read_recording", "decode_recording",
+           "recorded_positions", "embedded_recording", "check_port_free", "start_viser", "DEFAULT_HOST", "DEFAULT_PORT"]

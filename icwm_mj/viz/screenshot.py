@@ -138,8 +138,9 @@ def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 72
         raise RuntimeError("no chromium binary (Debian: apt-get install chromium)")
     port = _free_port()
     with tempfile.TemporaryDirectory(prefix="icwm-chromium-", ignore_cleanup_errors=True) as profile:
-        proc = subprocess.Popen([binary, *FLAGS, f"--remote-debugging-port={port}", "--remote-debugging-address=127.0.0.1",
-                                 f"--user-data-dir={profile}", f"--window-size={width},{height}", "about:blank"],
+        proc = subprocess.Popen([binary, *FLAGS, f"--remote-debugging-port={port}",
+                                 "--remote-debugging-address=127.0.0.1", f"--user-data-dir={profile}",
+                                 f"--window-size={width},{height}", "about:blank"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             deadline = time.monotonic() + 30
@@ -153,7 +154,8 @@ def screenshot(url: str, out: str | Path, *, width: int = 1280, height: int = 72
                     time.sleep(0.3)
             if ws_url is None:
                 raise RuntimeError("chromium did not open its DevTools port")
-            png = asyncio.run(asyncio.wait_for(_capture(ws_url, url, wait_s, width, height, pause, settle_s), timeout_s))
+            png = asyncio.run(asyncio.wait_for(_capture(ws_url, url, wait_s, width, height, pause, settle_s),
+                                               timeout_s))
         finally:
             _stop(proc)
     return atomic_write_bytes(out, png)

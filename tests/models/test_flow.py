@@ -7,7 +7,15 @@ import pytest
 
 from icwm_mj.evaluation import interval_coverage
 from icwm_mj.models import (
-    CVAE, ICWM, FlowConfig, ModelConfig, NotFittedError, SpineCloud, TrainConfig, Transitions, cloud_widths,
+    CVAE,
+    ICWM,
+    FlowConfig,
+    ModelConfig,
+    NotFittedError,
+    SpineCloud,
+    TrainConfig,
+    Transitions,
+    cloud_widths,
     summarize_uncertainty,
 )
 
@@ -26,7 +34,8 @@ def heteroscedastic(n: int, rng: np.random.Generator, lo: float = -1.0, hi: floa
 @pytest.fixture(scope="module")
 def cloud_and_data():
     rng = np.random.default_rng(0)
-    (train, _), (val, _), (test, std) = heteroscedastic(4000, rng), heteroscedastic(1000, rng), heteroscedastic(300, rng)
+    (train, _), (val, _), (test, std) = (heteroscedastic(4000, rng), heteroscedastic(1000, rng),
+                                         heteroscedastic(300, rng))
     spine = ICWM(train=TrainConfig(epochs=30, batch_size=256, progress=False)).fit(train, val, np.ones(3))
     cloud = SpineCloud(spine, FlowConfig(transforms=2, hidden_features=(32, 32)),
                        TrainConfig(epochs=30, patience=5, batch_size=256, progress=False)).fit(train, val)
