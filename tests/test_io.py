@@ -10,8 +10,15 @@ import sys
 
 import pytest
 
-from icwm_mj.io import (MANIFEST_HASH, ManifestError, atomic_write_bytes, read_manifest, remove_stale_temps,
-                        verify_data, write_manifest)
+from icwm_mj.io import (
+    MANIFEST_HASH,
+    ManifestError,
+    atomic_write_bytes,
+    read_manifest,
+    remove_stale_temps,
+    verify_data,
+    write_manifest,
+)
 
 CONTENT = {"format": "test/x", "schema_version": 1, "env": "navigation", "sigma": 0.5, "expert_id": "e",
            "state_schema": [{"name": "agent0.x"}, {"name": "agent0.y"}], "nested": {"a": [1, 2.5, None]}}
@@ -128,7 +135,7 @@ def test_stale_temp_of_a_dead_writer_is_removed_a_live_ones_kept(tmp_path):
 def _tiny_icwm(tmp_path):
     import numpy as np
 
-    from icwm_mj.models import ModelConfig, Transitions, TrainConfig, make_model
+    from icwm_mj.models import ModelConfig, TrainConfig, Transitions, make_model
     rng = np.random.default_rng(0)
     s, a = rng.normal(size=(200, 2)), rng.normal(size=(200, 1))
     nxt = s * 0.9 + 0.5 * a

@@ -11,9 +11,20 @@
 CLI: ``python -m icwm_mj.collect --env ENV --profile smoke|paper|paper-high`` (see ``__main__``).
 """
 
-from icwm_mj.collect.datasets import (EVAL_SIGMA, PAPER_CARDINALITY, PAPER_HIGH_CARDINALITY, PROFILES, SIGMAS,
-                                      CollectSpec, Profile, adversarial_start, collect, collect_to, eval_specs,
-                                      train_specs)
+from icwm_mj.collect.datasets import (
+                                      EVAL_SIGMA,
+                                      PAPER_CARDINALITY,
+                                      PAPER_HIGH_CARDINALITY,
+                                      PROFILES,
+                                      SIGMAS,
+                                      CollectSpec,
+                                      Profile,
+                                      adversarial_start,
+                                      collect,
+                                      collect_to,
+                                      eval_specs,
+                                      train_specs,
+)
 from icwm_mj.collect.mixture import FixedActionOverride, SigmaMixture, UniformRandom
 from icwm_mj.collect.probes import ProbeSpec, collect_probe, collect_probes
 from icwm_mj.collect.quality import quality_row, quality_table

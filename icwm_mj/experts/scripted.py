@@ -168,7 +168,8 @@ class TwoDoorScripted:
 
     def act(self, obs: np.ndarray, sim: Sim) -> np.ndarray:
         """Actions (B, 2, 3) = (forward, turn, interact) from the true state of ``sim``."""
-        from icwm_mj.envs.two_door import DRAG as TD_DRAG, DT, FORCE, TORQUE
+        from icwm_mj.envs.two_door import DRAG as TD_DRAG
+        from icwm_mj.envs.two_door import DT, FORCE, TORQUE
         B = sim.B
         pos, vel, yaw = sim.positions(), sim.velocities(), sim.headings()
         omega = sim.qvel[:, sim._yv]

@@ -33,11 +33,11 @@ from pathlib import Path
 from typing import Any, Callable
 
 from icwm_mj.io import atomic_write_text
+from icwm_mj.sweep import stages
 from icwm_mj.sweep.cells import Cell, CellStore, execute_cell
 from icwm_mj.sweep.plan import Plan
 from icwm_mj.sweep.profile import SweepProfile
 from icwm_mj.sweep.results import COLUMNS
-from icwm_mj.sweep import stages
 
 AnalysisWork = Callable[[Path, dict[str, Any], dict[str, Path]], list[dict[str, Any]]]
 

@@ -75,7 +75,7 @@ class DensityMap:
 
 
 def merge_maps(label: str, maps: Sequence, seed: int = 0) -> DensityMap:
-    """A :class:`DensityMap` of ``ErrorMap``\ s (one per probe dataset)."""
+    r"""A :class:`DensityMap` of ``ErrorMap``\ s (one per probe dataset)."""
     from icwm_mj.evaluation import error_density as ed
 
     centres, err, flagged = ed.merged_cells(maps)

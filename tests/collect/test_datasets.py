@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from icwm_mj.collect.datasets import (EVAL_SIGMA, NORTH_EAST, PAPER_CARDINALITY, PROFILES, CollectSpec,
-                                      collect, eval_specs, train_specs)
+from icwm_mj.collect.datasets import (
+    EVAL_SIGMA,
+    NORTH_EAST,
+    PAPER_CARDINALITY,
+    PROFILES,
+    CollectSpec,
+    collect,
+    eval_specs,
+    train_specs,
+)
 from icwm_mj.collect.storage import save_dataset
 from icwm_mj.envs import make
 from icwm_mj.scenes.defaults import default_layout

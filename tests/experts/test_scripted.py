@@ -5,8 +5,8 @@ import pytest
 
 from icwm_mj.envs import make
 from icwm_mj.experts import load_expert
-from icwm_mj.experts.scripted import GiveWayScripted, NavigationScripted
 from icwm_mj.experts.score import evaluate_expert
+from icwm_mj.experts.scripted import GiveWayScripted, NavigationScripted
 
 
 @pytest.mark.parametrize("n", [2, 3, 4])

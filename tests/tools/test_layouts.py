@@ -4,9 +4,9 @@ import mujoco
 
 from icwm_mj.envs import make
 from icwm_mj.io import sha256_file
+from icwm_mj.scenes.defaults import two_door
 from icwm_mj.scenes.layout import Layout
 from icwm_mj.scenes.shifts import apply_shifts
-from icwm_mj.scenes.defaults import two_door
 from tools.layouts import main
 
 

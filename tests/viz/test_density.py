@@ -10,8 +10,7 @@ from icwm_mj.collect.probes import collect_probes
 from icwm_mj.collect.storage import load_dataset
 from icwm_mj.evaluation import error_density as ed
 from icwm_mj.scenes.layout import Layout
-from icwm_mj.viz.density import (load_models, load_probes, maps_from_models, merge_maps, record_density,
-                                 zone_outline)
+from icwm_mj.viz.density import load_models, load_probes, maps_from_models, record_density, zone_outline
 from icwm_mj.viz.replay import ViewError, decode_recording, embedded_recording, read_recording
 
 

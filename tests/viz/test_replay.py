@@ -14,8 +14,18 @@ from icwm_mj.experts import load_expert
 from icwm_mj.scenes.builder import build_model
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.shifts import apply_shifts
-from icwm_mj.viz.replay import (ReplayServer, ViewError, attach_model, decode_recording, embedded_recording,
-                                load_source, panel_values, read_recording, record_replay, recorded_positions)
+from icwm_mj.viz.replay import (
+    ReplayServer,
+    ViewError,
+    attach_model,
+    decode_recording,
+    embedded_recording,
+    load_source,
+    panel_values,
+    read_recording,
+    record_replay,
+    recorded_positions,
+)
 from icwm_mj.viz.scene3d import lidar_segments, scene_geometry
 
 FPS = 10.0
