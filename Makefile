@@ -23,6 +23,7 @@ demo: $(STAMP)
 	$(PY) -m experiments.run --env give_way --profile smoke --out runs --workers 2
 
 test: $(STAMP)
+	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
