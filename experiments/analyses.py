@@ -116,7 +116,9 @@ def _coverage(ctx) -> str:
     allm = ctx.cells("model", done=False)
     done = ctx.cells("model")
     groups = sorted({(c.tags["obs"], c.tags["regime"]) for c in done})
-    parts = [f"{o}/{r}: σ = {', '.join(f'{x:g}' for x in sorted({c.tags['sigma'] for c in done if (c.tags['obs'], c.tags['regime']) == (o, r)}))}"
+    parts = [f"{o}/{r}: σ = "
+             f"""{', '.join(f'{x:g}' for x in sorted({c.tags['sigma'] for c in done
+                                                      if (c.tags['obs'], c.tags['regime']) == (o, r)}))}"""
              for o, r in groups]
     return (f"*Coverage: {len(done)} of the sweep's {len(allm)} model cells were finished "
             f"({'; '.join(parts) or 'none'}); profile `{ctx.profile.name}`.*")
@@ -261,7 +263,8 @@ def map_cell(ctx, model, probes, flag: bool):
         atomic_write_bytes(folder / "maps.npz", buf.getvalue())
         return []
 
-    _run(ctx, "error-map", config, inputs, work, label=f"maps {model.label} on {probes.config.get('shift') or 'default'}")
+    _run(ctx, "error-map", config, inputs, work, label=f"maps {model.label} on "
+                                                       f"{probes.config.get('shift') or 'default'}")
     return _cell("error-map", config, inputs)
 
 
@@ -319,7 +322,8 @@ def error_density(ctx) -> dict:
                          "n": int(s["model"]["n_cells"]),
                          "p_zone": s["model"]["p_zone"], "flagged_share": s["model"].get("flagged_share"),
                          "flagged_share_zone": s["model"].get("flagged_share_zone")})
-        table.append({**{k: base[k] for k in ("obs", "regime", "sigma", "model")}, **{f"model_{k}": v for k, v in s["model"].items()},
+        table.append({**{k: base[k] for k in ("obs", "regime", "sigma", "model")},
+                      **{f"model_{k}": v for k, v in s["model"].items()},
                       "persistence_err": s["persistence"]["err"], "persistence_r_z": s["persistence"]["r_z"],
                       "linear_err": s["linear"]["err"], "linear_r_z": s["linear"]["r_z"]})
         if m.tags["agents"] == ctx.profile.agents[0] and (m.tags["sigma"] in FIG_SIGMAS or m.tags["sigma"] == 0.0):
@@ -355,7 +359,8 @@ def _concat_surfaces(surfs: Sequence[ls.DeltaSurface]) -> ls.DeltaSurface:
                            np.concatenate([s.source_index for s in surfs]))
 
 
-def _merge_by_centre(centres: np.ndarray, values: np.ndarray, flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _merge_by_centre(centres: np.ndarray, values: np.ndarray,
+                     flags: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     keyed: dict[tuple[float, float], list] = {}
     for c, v, f in zip(centres, values, flags):
         e = keyed.setdefault((round(float(c[0]), 6), round(float(c[1]), 6)), [[], False])
@@ -368,7 +373,7 @@ def _merge_by_centre(centres: np.ndarray, values: np.ndarray, flags: np.ndarray)
 
 def layout_shift(ctx) -> dict:
     """ρ_dyn/ρ_pos on every shifted layout, Δ(x, y), novel cells, regions and the velocity split."""
-    from icwm_mj.viz.ood import delta_figure, regions_figure, velocity_split_figure
+    from icwm_mj.viz.ood import delta_figure
 
     shifts = _shifts(ctx.env)
     agents = ctx.profile.agents[0]
@@ -390,13 +395,15 @@ def layout_shift(ctx) -> dict:
             rat = {who: ls.generalization_ratios(src[who], shm[who]) for who in src}
             for metric in ("rho_dyn", "rho_pos"):
                 rows.append({**base, "metric": f"layout_shift_{metric}", "value": getattr(rat["model"], metric),
-                             "persistence": getattr(rat["persistence"], metric), "linear": getattr(rat["linear"], metric),
+                             "persistence": getattr(rat["persistence"], metric),
+                             "linear": getattr(rat["linear"], metric),
                              "shift": sh})
             ratios.append({**{k: base[k] for k in ("obs", "regime", "sigma", "model")}, "shift": sh,
                            **{k: v for k, v in dataclasses.asdict(rat["model"]).items()},
                            "persistence_rho_dyn": rat["persistence"].rho_dyn, "linear_rho_dyn": rat["linear"].rho_dyn})
             to_src = ls.to_source_map(ctx.env, sh, source_layout)
-            per = {fld: _concat_surfaces([ls.delta_surface(a, b, to_src, fld) for a, b in zip(src["model"], shm["model"])])
+            per = {fld: _concat_surfaces([ls.delta_surface(a, b, to_src, fld)
+                                          for a, b in zip(src["model"], shm["model"])])
                    for fld in ("err", "err_vel")}
             surfaces[(m.key, sh)] = per
             ns = ls.novel_cell_summary(per["err"])
@@ -484,7 +491,8 @@ def _give_way_regions(ctx, models, source_maps, shifted_maps, surfaces, source_l
                 a, b = source_maps[ms["ricwm"].key]["model"], source_maps[ms["icwm"].key]["model"]
                 lay = source_layout
             else:
-                a, b = shifted_maps[(ms["ricwm"].key, lay_name)]["model"], shifted_maps[(ms["icwm"].key, lay_name)]["model"]
+                a, b = (shifted_maps[(ms["ricwm"].key, lay_name)]["model"],
+                        shifted_maps[(ms["icwm"].key, lay_name)]["model"])
                 lay = _shifted_layout(ctx.env, ms["icwm"].tags["agents"], lay_name)
             cen = np.concatenate([mp.grid.centres for mp in a])
             d = ls.velocity_split(np.concatenate([mp.err_vel for mp in a]), np.concatenate([mp.err_vel for mp in b]),
@@ -495,7 +503,8 @@ def _give_way_regions(ctx, models, source_maps, shifted_maps, surfaces, source_l
     fig_v = None
     if velocity:
         fig_v = velocity_split_figure(ctx.figures_dir / "layout-shift-velocity.png", velocity,
-                                      title=f"give_way ({obs0}): R-ICWM − ICWM on the velocity dims vs training speed").name
+                                      title=f"give_way ({obs0}): R-ICWM − ICWM on the velocity dims vs "
+                                            "training speed").name
     return region_rows, velocity, fig_r, fig_v
 
 
@@ -552,11 +561,13 @@ def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):
         else:
             mat = {"ground_truth": lambda: _truth_mask(stages.load_cell_truth(ins["truth"]), ds, disc).soft,
                    "discovered": lambda: np.asarray(disc.soft),
-                   "corrupted": lambda: abl.corrupt_mask(disc.soft if config["gate"] == "matrix" else np.asarray(disc.soft).max(axis=1),
+                   "corrupted": lambda: abl.corrupt_mask(disc.soft if config["gate"] == "matrix"
+                                                          else np.asarray(disc.soft).max(axis=1),
                                                           config["soften"], config["flip"], config["corruption_seed"]),
                    "dense": lambda: np.ones(len(disc.inputs))}[config["arm"]]()
             mask = np.asarray(mat, dtype=float)
-            net = make_model(config["kind"], ModelConfig(**config["model_config"]), TrainConfig(**config["train_config"]))
+            net = make_model(config["kind"], ModelConfig(**config["model_config"]),
+                             TrainConfig(**config["train_config"]))
             net.fit(fit, val, mask=mask)
             net.save(folder / "model")
         ridge = Ridge().fit(fit)
@@ -643,7 +654,8 @@ def _structure_rows(ctx) -> list[dict]:
         for r in json.loads((ctx.folder(ev) / "rows.json").read_text()):
             if r.get("member", -1) < 0:
                 continue
-            out.append({"env": ctx.env, "obs": m.tags["obs"], "regime": m.tags["regime"], "sigma": float(m.tags["sigma"]),
+            out.append({"env": ctx.env, "obs": m.tags["obs"], "regime": m.tags["regime"],
+                        "sigma": float(m.tags["sigma"]),
                         "arch": m.tags["model"], "seed": r["seed"], "eval_set": r["eval_set"],
                         "graph_error": _f(g), "graph_shd": _f(s.get("shd")), "ood_error": _f(r["delta_variance"]),
                         "replicate": m.tags.get("replicate", 0)})
@@ -656,7 +668,8 @@ def structure(ctx) -> dict:
     from icwm_mj.viz.ood import structure_figure
 
     rows = _structure_rows(ctx)
-    out: dict[str, Any] = {"env": ctx.env, "n_runs": len({(r["obs"], r["regime"], r["sigma"], r["arch"], r["seed"]) for r in rows})}
+    out: dict[str, Any] = {"env": ctx.env,
+                           "n_runs": len({(r["obs"], r["regime"], r["sigma"], r["arch"], r["seed"]) for r in rows})}
     per_eval = {}
     for ev in sorted({r["eval_set"] for r in rows}):
         rs = [r for r in rows if r["eval_set"] == ev]
@@ -676,8 +689,10 @@ def structure(ctx) -> dict:
         for sh in _shifts(ctx.env):
             a_all, b_all, per_sigma = [], [], []
             for sigma in sorted(set(ctx.profile.sigmas)):
-                mi = ctx.cells("model", model="icwm", obs=obs, sigma=float(sigma), regime=ctx.profile.regimes[0].name, agents=agents)
-                ma = ctx.cells("model", model="awm", obs=obs, sigma=float(sigma), regime=ctx.profile.regimes[0].name, agents=agents)
+                mi = ctx.cells("model", model="icwm", obs=obs, sigma=float(sigma),
+                               regime=ctx.profile.regimes[0].name, agents=agents)
+                ma = ctx.cells("model", model="awm", obs=obs, sigma=float(sigma),
+                               regime=ctx.profile.regimes[0].name, agents=agents)
                 if not mi or not ma:
                     continue
                 ei = _maps_for(ctx, mi[0], sh, flag=False)["model"]
@@ -746,12 +761,14 @@ def uncertainty_cell(ctx, model):
             one = data.subset(np.arange(1))
             model = source.spine if hasattr(source, "spine") else source
             draws = source.sample(one.states, one.actions, model.history_for(one), n_draws=config["n_draws"])
-            scene[f"{tag}/state"], scene[f"{tag}/next"], scene[f"{tag}/draws"] = one.states[0], one.next_states[0], draws[:, 0]
+            scene[f"{tag}/state"], scene[f"{tag}/next"], scene[f"{tag}/draws"] = (one.states[0], one.next_states[0],
+                                                                                  draws[:, 0])
         buf = io.BytesIO()
         np.savez(buf, **scene)
         from icwm_mj.io import atomic_write_bytes
         atomic_write_bytes(folder / "scene.npz", buf.getvalue())
-        return [{**base, "metric": "uncertainty_inflation", "dim": d["dim"], "width_id": d["width_id"], "width_ood": d["width_ood"],
+        return [{**base, "metric": "uncertainty_inflation", "dim": d["dim"], "width_id": d["width_id"],
+                 "width_ood": d["width_ood"],
                  "value": d["inflation"], "n": int(id_set.n)} for d in summ.rows()]
 
     rows, folder = _run(ctx, "uncertainty", config, inputs, work, label=f"cloud {model.label}", tags=dict(model.tags))
@@ -774,9 +791,11 @@ def uncertainty(ctx) -> dict:
         keep = [i for i, r in enumerate(rows) if not r["dim"].startswith(("rel.", "agent0.lidar", "agent1.lidar"))
                 and ".lidar" not in r["dim"]]
         fits.append(un.Fit(m.tags["model"], float(m.tags["sigma"]), m.tags["obs"], tuple(rows[i]["dim"] for i in keep),
-                           np.array([rows[i]["width_id"] for i in keep]), np.array([rows[i]["width_ood"] for i in keep])))
+                           np.array([rows[i]["width_id"] for i in keep]),
+                           np.array([rows[i]["width_ood"] for i in keep])))
         names = names or ctx.dataset(m).schema.names
-        if m.tags["model"] == "icwm" and m.tags["obs"] == ctx.profile.obs[0] and (scene_src is None or m.tags["sigma"] == 0.5):
+        if (m.tags["model"] == "icwm" and m.tags["obs"] == ctx.profile.obs[0]
+                and (scene_src is None or m.tags["sigma"] == 0.5)):
             scene_src = (m, folder)
     trend = un.inflation_vs_sigma(fits)
     profile = un.sorted_profile(fits) if fits else {}
@@ -918,8 +937,10 @@ def _section_error_density(ctx, s: dict) -> str:
                 row += ["–"] * 5
                 continue
             rz = _fmt(r["model_r_z"], 2)
-            row += [_fmt(r["model_err"]), f"{'**' + rz + '**' if _f(r['model_r_z']) > 1 else rz} ({_fmt(r['model_p_zone'], 2)})",
-                    _fmt(r.get("model_flagged_share"), 2), f"{_fmt(r['persistence_err'])} / {_fmt(r['persistence_r_z'], 2)}",
+            row += [_fmt(r["model_err"]), f"{'**' + rz + '**' if _f(r['model_r_z']) > 1 else rz} "
+                                          f"({_fmt(r['model_p_zone'], 2)})",
+                    _fmt(r.get("model_flagged_share"), 2), f"{_fmt(r['persistence_err'])} / "
+                                                           f"{_fmt(r['persistence_r_z'], 2)}",
                     f"{_fmt(r['linear_err'])} / {_fmt(r['linear_r_z'], 2)}"]
         if paper:
             for o, rg in conds:
@@ -932,7 +953,8 @@ def _section_error_density(ctx, s: dict) -> str:
     claims = []
     def get(model, sigma, obs="full", regime=None):
         regime = regime or ctx.profile.regimes[0].name
-        return next((x for x in t if (x["model"], x["sigma"], x["obs"], x["regime"]) == (model, sigma, obs, regime)), None)
+        return next((x for x in t if (x["model"], x["sigma"], x["obs"], x["regime"]) == (model, sigma, obs, regime)),
+                    None)
     if ctx.env == "give_way":
         for model in ("icwm", "awm"):
             hi, lo = get(model, 0.99), get(model, 0.01)
@@ -940,16 +962,17 @@ def _section_error_density(ctx, s: dict) -> str:
                 big = None if _f(hi["model_p_zone"]) > 0.05 else _f(hi["model_r_z"]) > 1
                 small = _f(lo["model_r_z"]) < 1
                 claims.append(f"- Paper: {NAMES[model]} (full, N) carries a large bay ratio at σ = 0.99 "
-                              f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.99][1]}) that falls below 1 at σ = 0.01 "
-                              f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.01][1]}). Ours: r_z = {_fmt(hi['model_r_z'], 3)} "
-                              f"(p = {_fmt(hi['model_p_zone'], 2)}) at 0.99: {_verdict(big)}; {_fmt(lo['model_r_z'], 3)} "
-                              f"(p = {_fmt(lo['model_p_zone'], 2)}) at 0.01: {_verdict(small)}.")
+                              f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.99][1]}) that falls below 1 at σ = "
+                              f"0.01 ({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.01][1]}). Ours: r_z = "
+                              f"{_fmt(hi['model_r_z'], 3)} (p = {_fmt(hi['model_p_zone'], 2)}) at 0.99: "
+                              f"{_verdict(big)}; {_fmt(lo['model_r_z'], 3)} (p = {_fmt(lo['model_p_zone'], 2)}) at "
+                              f"0.01: {_verdict(small)}.")
         c, i = get("cvae", 0.99), get("icwm", 0.99)
         if c and i:
             ok = _f(c["model_r_z"]) < _f(i["model_r_z"])
-            claims.append(f"- Paper: C-VAE's map is much flatter than the causal models' at σ = 0.99 (bay ratio 2.46 vs "
-                          f"ICWM 48.96). Ours: C-VAE r_z = {_fmt(c['model_r_z'], 3)} vs ICWM {_fmt(i['model_r_z'], 3)}: "
-                          f"{_verdict(ok)}.")
+            claims.append("- Paper: C-VAE's map is much flatter than the causal models' at σ = 0.99 (bay ratio 2.46 "
+                          f"vs ICWM 48.96). Ours: C-VAE r_z = {_fmt(c['model_r_z'], 3)} vs ICWM "
+                          f"{_fmt(i['model_r_z'], 3)}: {_verdict(ok)}.")
         levels = []
         for sigma in (0.99, 0.5, 0.01):
             r = get("icwm", sigma)
@@ -959,61 +982,67 @@ def _section_error_density(ctx, s: dict) -> str:
                 levels.append(f"σ = {sigma:g}: ours {_fmt(r['model_err'])} vs paper {pv} ({_verdict(ok)}, within 3x; "
                               f"persistence {_fmt(r['persistence_err'])}, linear {_fmt(r['linear_err'])})")
         if levels:
-            claims.append("- Global error level, ICWM full/N (Eq. err-dyn normalized by the training targets' std, so it "
-                          "compares within an env only): " + "; ".join(levels) + ".")
+            claims.append("- Global error level, ICWM full/N (Eq. err-dyn normalized by the training targets' std, so "
+                          "it compares within an env only): " + "; ".join(levels) + ".")
     if ctx.env == "navigation":
         above = [r for r in t if _f(r["model_r_z"]) > 1]
-        claims.append(f"- Paper: in navigation r_z > 1 for every model (the lidar disc). Ours: {len(above)} of {len(t)} "
-                      f"rows above 1: {_verdict(len(above) == len(t))}.")
+        claims.append(f"- Paper: in navigation r_z > 1 for every model (the lidar disc). Ours: {len(above)} of "
+                      f"{len(t)} rows above 1: {_verdict(len(above) == len(t))}.")
     same = _identical_models(t, "icwm", "awm")
     if same:
-        claims.append(f"- ICWM and AWM give identical errors at σ = {', '.join(f'{x:g}' for x in same)}: the discovered "
-                      "PCMCI+ input gate is open (= 1) on every input there (each input drives some output), so ICWM is "
-                      "AWM with the same seeds. The paper's caveat (an input gate cannot express input-by-output "
-                      "sparsity; give_way keeps 94% open) is total here; the matrix-gate ablation is the informative one.")
-    claims.append("- The paper's text reads its intervention level both ways (\"a high intervention level means the data "
-                  "is more exploratory\", then \"lowering the intervention level from 0.99 to 0.01 ... exploratory data "
-                  "is what teaches the model the interaction region\"); we compare by the printed σ label, which "
-                  "reference/paper-notes.md takes as the random-action probability.")
+        claims.append(f"- ICWM and AWM give identical errors at σ = {', '.join(f'{x:g}' for x in same)}: the "
+                      "discovered PCMCI+ input gate is open (= 1) on every input there (each input drives some "
+                      "output), so ICWM is AWM with the same seeds. The paper's caveat (an input gate cannot express "
+                      "input-by-output sparsity; give_way keeps 94% open) is total here; the matrix-gate ablation is "
+                      "the informative one.")
+    claims.append("- The paper's text reads its intervention level both ways (\"a high intervention level means the "
+                  "data is more exploratory\", then \"lowering the intervention level from 0.99 to 0.01 ... "
+                  "exploratory data is what teaches the model the interaction region\"); we compare by the printed σ "
+                  "label, which reference/paper-notes.md takes as the random-action probability.")
     lines += claims
     if s.get("figure"):
         lines += ["", f"![error density](figures/{s['figure']})", "",
-                  f"*Figure (error-density.png): per-cell err over the {ctx.env} geometry (walls grey, doors coloured), "
-                  "rows model × σ, columns observation / regime, one log colour scale; magenta squares: the pinned "
-                  "agent of each averaged dataset; dashed cyan: the a-priori interaction zone; gold dots: cells "
+                  f"*Figure (error-density.png): per-cell err over the {ctx.env} geometry (walls grey, doors "
+                  "coloured), rows model × σ, columns observation / regime, one log colour scale; magenta squares: the "
+                  "pinned agent of each averaged dataset; dashed cyan: the a-priori interaction zone; gold dots: cells "
                   "flagged by the BH-corrected MMD tests; labels: global err and r_z, persistence's err beside.*"]
     return "\n".join(lines)
 
 
 def _section_layout_shift(ctx, s: dict) -> str:
     ratios = s["ratios"]
-    lines = ["The frozen models on every shifted layout with the same grid protocol; ρ = mean err on the shifted layout "
-             "over the same model's mean err on the source layout (dataset-averaged), ρ_dyn on the dynamic dims, ρ_pos "
-             "on the swept agent's position; persistence's ρ_dyn beside. The paper's table is at σ = 0.01.", ""]
+    lines = ["The frozen models on every shifted layout with the same grid protocol; ρ = mean err on the shifted "
+             "layout over the same model's mean err on the source layout (dataset-averaged), ρ_dyn on the dynamic "
+             "dims, ρ_pos on the swept agent's position; persistence's ρ_dyn beside. The paper's table is at σ = "
+             "0.01.", ""]
     sig = min((r["sigma"] for r in ratios if r["sigma"] > 0), default=None)
-    header = ["shift", "obs", "regime", "model", "ρ_dyn", "ρ_pos", "persist. ρ_dyn", "linear ρ_dyn", "paper ρ_dyn / ρ_pos"]
+    header = ["shift", "obs", "regime", "model", "ρ_dyn", "ρ_pos", "persist. ρ_dyn", "linear ρ_dyn",
+              "paper ρ_dyn / ρ_pos"]
     body = []
     for r in ratios:
         if r["sigma"] != sig:
             continue
-        pv = PAPER_SHIFT_GIVE_WAY.get((r["shift"], r["obs"], r["regime"]), {}).get(r["model"]) if ctx.env == "give_way" else None
+        pv = (PAPER_SHIFT_GIVE_WAY.get((r["shift"], r["obs"], r["regime"]), {}).get(r["model"])
+              if ctx.env == "give_way" else None)
         body.append([r["shift"], r["obs"], r["regime"], NAMES.get(r["model"], r["model"]), _fmt(r["rho_dyn"], 2),
                      _fmt(r["rho_pos"], 2), _fmt(r["persistence_rho_dyn"], 2), _fmt(r["linear_rho_dyn"], 2),
                      f"{pv[0]} / {pv[1]}" if pv else "–"])
     lines += [f"At σ = {sig:g}:" if sig is not None else "", "", _md_table(header, body), ""]
     for sh in s["shifts"]:
         rng = PAPER_SHIFT_RANGES.get((ctx.env, sh))
-        sel = [r for r in ratios if r["shift"] == sh and r["sigma"] == sig and r["model"] in ("icwm", "ricwm", "awm", "cvae")]
+        sel = [r for r in ratios
+               if r["shift"] == sh and r["sigma"] == sig and r["model"] in ("icwm", "ricwm", "awm", "cvae")]
         if not rng or not sel:
             continue
         md, mp = float(np.median([r["rho_dyn"] for r in sel])), float(np.median([r["rho_pos"] for r in sel]))
         ok_d, ok_p = _in(md, *rng["rho_dyn"]), _in(mp, *rng["rho_pos"])
-        lines.append(f"- {sh}: paper ρ_dyn in {rng['rho_dyn']}, ρ_pos in {rng['rho_pos']}; ours (median over models, obs, "
-                     f"regimes at σ = {sig:g}) ρ_dyn = {_fmt(md, 2)} ({_verdict(ok_d)}), ρ_pos = {_fmt(mp, 2)} "
+        lines.append(f"- {sh}: paper ρ_dyn in {rng['rho_dyn']}, ρ_pos in {rng['rho_pos']}; ours (median over models, "
+                     f"obs, regimes at σ = {sig:g}) ρ_dyn = {_fmt(md, 2)} ({_verdict(ok_d)}), ρ_pos = {_fmt(mp, 2)} "
                      f"({_verdict(ok_p)}).")
     nov = [n for n in s["novel"] if n["n_novel"] > 0]
     if nov:
-        lines += ["", "Novel cells (reachable only on the shifted layout): median err there over the shared-cell median.", ""]
+        lines += ["", "Novel cells (reachable only on the shifted layout): median err there over the shared-cell "
+                      "median.", ""]
         body = [[n["shift"], n["obs"], n["regime"], NAMES.get(n["model"], n["model"]), f"{n['sigma']:g}", n["n_novel"],
                  _fmt(n["median_novel"]), _fmt(n["median_shared"]), _fmt(n["ratio"], 3), _fmt(n["share_above_5x"], 2)]
                 for n in nov if n["model"] in ("icwm", "awm", "ricwm", "cvae")]
@@ -1021,10 +1050,12 @@ def _section_layout_shift(ctx, s: dict) -> str:
                              "median shared", "ratio", "share > 5x"], body), ""]
         if ctx.env == "give_way":
             def ratio(model, sigma, obs="full"):
-                x = [n["ratio"] for n in nov if (n["shift"], n["model"], n["sigma"], n["obs"]) == ("easy", model, sigma, obs)]
+                x = [n["ratio"] for n in nov
+                     if (n["shift"], n["model"], n["sigma"], n["obs"]) == ("easy", model, sigma, obs)]
                 return x[0] if x else float("nan")
             a01, i01, a05, i05 = ratio("awm", 0.01), ratio("icwm", 0.01), ratio("awm", 0.5), ratio("icwm", 0.5)
-            ok = None if not (math.isfinite(a01) and math.isfinite(a05)) else (a01 > 5 and i01 > 5 and a01 > a05 and i01 > i05)
+            ok = (None if not (math.isfinite(a01) and math.isfinite(a05))
+                  else (a01 > 5 and i01 > 5 and a01 > a05 and i01 > i05))
             lines.append(f"- Paper (Easy, full): novel/shared = 75x (AWM), 36x (ICWM) at σ = 0.01, about 1x at 0.5; "
                          f"96 novel cells per dataset. Ours: AWM {_fmt(a01, 3)}x, ICWM {_fmt(i01, 3)}x at 0.01; "
                          f"{_fmt(a05, 3)}x, {_fmt(i05, 3)}x at 0.5; {nov[0]['n_novel'] // 2} novel cells per dataset "
@@ -1033,35 +1064,43 @@ def _section_layout_shift(ctx, s: dict) -> str:
         v = s["velocity"]
         lines += ["", "Velocity channel: median log10 err_vel of R-ICWM minus ICWM per region (below 0: R-ICWM better) "
                   "against the region's median training speed.", ""]
-        body = [[x["layout"], f"{x['sigma']:g}", x["region"], _fmt(x["speed"], 3), _fmt(x["delta_log10"], 2)] for x in v]
+        body = [[x["layout"], f"{x['sigma']:g}", x["region"], _fmt(x["speed"], 3), _fmt(x["delta_log10"], 2)]
+                for x in v]
         lines += [_md_table(["layout", "σ", "region", "training speed (m/s)", "Δlog10 R-ICWM − ICWM"], body), ""]
-        notch = [x for x in v if x["region"] == "notch" and x["layout"] == "source" and math.isfinite(_f(x["delta_log10"]))]
-        wall = [x for x in v if x["region"] == "wall" and x["layout"] == "source" and math.isfinite(_f(x["delta_log10"]))]
+        notch = [x for x in v
+                 if x["region"] == "notch" and x["layout"] == "source" and math.isfinite(_f(x["delta_log10"]))]
+        wall = [x for x in v
+                if x["region"] == "wall" and x["layout"] == "source" and math.isfinite(_f(x["delta_log10"]))]
         if notch and wall:
-            nm, wm = float(np.median([x["delta_log10"] for x in notch])), float(np.median([x["delta_log10"] for x in wall]))
-            lines.append(f"- Paper: R-ICWM's edge grows as the training speed drops (Wall −0.11..+0.34, Notch −0.55 at σ = 0.5, "
-                         f"−1.26 at 0.99). Ours (source layout, median over σ): Wall {_fmt(wm, 2)}, Notch {_fmt(nm, 2)}: "
-                         f"{_verdict(nm < wm and nm < 0)}.")
+            nm, wm = (float(np.median([x["delta_log10"] for x in notch])),
+                      float(np.median([x["delta_log10"] for x in wall])))
+            lines.append("- Paper: R-ICWM's edge grows as the training speed drops (Wall −0.11..+0.34, Notch −0.55 at "
+                         f"σ = 0.5, −1.26 at 0.99). Ours (source layout, median over σ): Wall {_fmt(wm, 2)}, Notch "
+                         f"{_fmt(nm, 2)}: {_verdict(nm < wm and nm < 0)}.")
     for f in s.get("figures", []):
-        cap = {"layout-shift-delta.png": "Δ(x, y) = err_shifted − err_source per cell over each shifted layout's geometry "
-                                         "(symmetric-log diverging scale); hatched: cells with no source counterpart, "
-                                         "coloured by their raw error; labels: ρ_dyn, ρ_pos and the novel/shared ratio.",
-               "layout-shift-regions.png": "give_way's regions drawn on the geometry (wall grey, connector gold, notch red) "
-                                           "above the per-region medians of every model: raw err on the source, |Δ| on "
-                                           "shared cells and raw err on novel cells for the shifts.",
-               "layout-shift-velocity.png": "R-ICWM − ICWM in log10 velocity-only error per region against the region's "
-                                            "median training speed, one panel per layout; marker: σ."}.get(f, "")
+        cap = {"layout-shift-delta.png": "Δ(x, y) = err_shifted − err_source per cell over each shifted layout's "
+                                         "geometry (symmetric-log diverging scale); hatched: cells with no source "
+                                         "counterpart, coloured by their raw error; labels: ρ_dyn, ρ_pos and the "
+                                         "novel/shared ratio.",
+               "layout-shift-regions.png": "give_way's regions drawn on the geometry (wall grey, connector gold, notch "
+                                           "red) above the per-region medians of every model: raw err on the source, "
+                                           "|Δ| on shared cells and raw err on novel cells for the shifts.",
+               "layout-shift-velocity.png": "R-ICWM − ICWM in log10 velocity-only error per region against the "
+                                            "region's median training speed, one panel per layout; marker: "
+                                            "σ."}.get(f, "")
         lines += ["", f"![{f}](figures/{f})", "", f"*Figure ({f}): {cap}*"]
     return "\n".join(lines)
 
 
 def _section_mask_ablation(ctx, s: dict) -> str:
     lines = [f"ICWM and R-ICWM retrained on the same data, config and seeds under four masks ({s['n_runs']} runs: "
-             "ground truth, the sweep's discovered PCMCI+ mask, corrupted = discovered with 30% of gates softened to 20% "
-             "and 30% flipped, dense = all-ones); relative error MSE / Var on the evaluation sets, pairs matched on "
-             "(architecture, σ, seed, evaluation set). Wilcoxon: two-sided paired; CIs: bootstrap of the median.", ""]
+             "ground truth, the sweep's discovered PCMCI+ mask, corrupted = discovered with 30% of gates softened to "
+             "20% and 30% flipped, dense = all-ones); relative error MSE / Var on the evaluation sets, pairs matched "
+             "on (architecture, σ, seed, evaluation set). Wilcoxon: two-sided paired; CIs: bootstrap of the "
+             "median.", ""]
     header = ["group", "pairs", "GT", "discovered", "corrupted", "dense", "corrupted / discovered (95% CI)",
-              "p (corr. vs disc.)", "added error (95% CI)", "p (GT vs disc.)", "GT / disc.", "p (corr. vs dense)", "GT ≤ disc ≤ corr"]
+              "p (corr. vs disc.)", "added error (95% CI)", "p (GT vs disc.)", "GT / disc.", "p (corr. vs dense)",
+              "GT ≤ disc ≤ corr"]
     body = []
     for gset, tag in ((s["groups"], "input"), (s.get("matrix_groups", []), "matrix gate")):
         for g in gset:
@@ -1077,37 +1116,43 @@ def _section_mask_ablation(ctx, s: dict) -> str:
         cost, p = _f(g["corruption_cost"]), _f(g["p_corrupted_vs_discovered"])
         direction = None if p > 0.05 else (cost > 1)
         size = _in(cost, 1.14, 1.48)
-        lines.append(f"- {g['env']}/{g['obs']}: paper: corruption costs 1.14–1.48x in five groups (p ≤ 3e-4), give_way/full "
-                     f"marginal (p = 0.10). Ours: {_fmt(cost, 3)}x (95% CI {_fmt(g['cost_ci_low'], 3)}–"
-                     f"{_fmt(g['cost_ci_high'], 3)}), p = {_fmt(p, 2)}: direction {_verdict(direction)}, size {_verdict(size)}.")
+        lines.append(f"- {g['env']}/{g['obs']}: paper: corruption costs 1.14–1.48x in five groups (p ≤ 3e-4), "
+                     f"give_way/full marginal (p = 0.10). Ours: {_fmt(cost, 3)}x (95% CI {_fmt(g['cost_ci_low'], 3)}–"
+                     f"{_fmt(g['cost_ci_high'], 3)}), p = {_fmt(p, 2)}: direction {_verdict(direction)}, size "
+                     f"{_verdict(size)}.")
         lines.append(f"  Ordering GT ≤ discovered ≤ corrupted: {_verdict(bool(g['ordering_holds']))} "
-                     f"(medians {_fmt(g['median_ground_truth'])} / {_fmt(g['median_discovered'])} / {_fmt(g['median_corrupted'])}); "
-                     f"corrupted worse than dense (paper: every group): "
-                     f"{_verdict(None if _f(g['p_corrupted_vs_dense']) > 0.05 else _f(g['median_corrupted']) > _f(g['median_dense']))} "
+                     f"(medians {_fmt(g['median_ground_truth'])} / {_fmt(g['median_discovered'])} / "
+                     f"{_fmt(g['median_corrupted'])}); corrupted worse than dense (paper: every group): "
+                     f"""{_verdict(None if _f(g['p_corrupted_vs_dense']) > 0.05
+                                   else _f(g['median_corrupted']) > _f(g['median_dense']))} """
                      f"(dense {_fmt(g['median_dense'])}, p = {_fmt(g['p_corrupted_vs_dense'], 2)}).")
         if ctx.env == "give_way":
             lines.append(f"  Paper: in give_way ground truth matches discovered. Ours GT / discovered = "
                          f"{_fmt(g['gt_over_discovered'], 3)} (p = {_fmt(g['p_gt_vs_discovered'], 2)}): "
-                         f"{_verdict(_f(g['p_gt_vs_discovered']) > 0.05 or abs(_f(g['gt_over_discovered']) - 1) < 0.1)}.")
+                         f"""{_verdict(_f(g['p_gt_vs_discovered']) > 0.05
+                                       or abs(_f(g['gt_over_discovered']) - 1) < 0.1)}.""")
     if s.get("open_share"):
         os_ = s["open_share"]
-        lines.append(f"- Share of open input gates (≥ 0.5): " + ", ".join(f"{k} {_fmt(v, 2)}" for k, v in os_.items())
+        lines.append("- Share of open input gates (≥ 0.5): " + ", ".join(f"{k} {_fmt(v, 2)}" for k, v in os_.items())
                      + " (paper: PCMCI keeps 94% of give_way's inputs open).")
     for k, (rho, p) in s.get("sigma_trend", {}).items():
-        lines.append(f"- Corruption cost vs σ ({k}): Spearman ρ = {_fmt(rho, 2)} (p = {_fmt(p, 2)}); paper: rises with σ in "
-                     f"five of six groups: {_verdict(None if not math.isfinite(_f(p)) or _f(p) > 0.05 else _f(rho) > 0)}.")
+        lines.append(f"- Corruption cost vs σ ({k}): Spearman ρ = {_fmt(rho, 2)} (p = {_fmt(p, 2)}); paper: rises with "
+                     "σ in five of six groups: "
+                     f"{_verdict(None if not math.isfinite(_f(p)) or _f(p) > 0.05 else _f(rho) > 0)}.")
     mg = {g["obs"]: g for g in s.get("matrix_groups", [])}
     ig = {g["obs"]: g for g in s["groups"]}
     for obs, g in mg.items():
         if obs in ig:
-            lines.append(f"- Matrix gate ({obs}): ordering GT ≤ disc ≤ corr {'holds' if g['ordering_holds'] else 'does not hold'} "
-                         f"(input gate: {'holds' if ig[obs]['ordering_holds'] else 'does not hold'}); corruption cost "
-                         f"{_fmt(g['corruption_cost'], 3)}x vs {_fmt(ig[obs]['corruption_cost'], 3)}x with the input gate.")
+            lines.append(f"- Matrix gate ({obs}): ordering GT ≤ disc ≤ corr "
+                         f"{'holds' if g['ordering_holds'] else 'does not hold'} (input gate: "
+                         f"{'holds' if ig[obs]['ordering_holds'] else 'does not hold'}); corruption cost "
+                         f"{_fmt(g['corruption_cost'], 3)}x vs {_fmt(ig[obs]['corruption_cost'], 3)}x with the input "
+                         "gate.")
     for f in s.get("figures", []):
         lines += ["", f"![{f}](figures/{f})", "",
-                  f"*Figure ({f}): (a) each mask's relative error over the discovered mask's on the same (obs, architecture, "
-                  "σ, seed, evaluation set), boxes per architecture, log scale (1 = discovered); (b) the paired corrupted / "
-                  "discovered ratio against training σ, median and IQR.*"]
+                  f"*Figure ({f}): (a) each mask's relative error over the discovered mask's on the same (obs, "
+                  "architecture, σ, seed, evaluation set), boxes per architecture, log scale (1 = discovered); (b) the "
+                  "paired corrupted / discovered ratio against training σ, median and IQR.*"]
     return "\n".join(lines)
 
 
@@ -1122,8 +1167,10 @@ def _section_structure(ctx, s: dict) -> str:
     body = []
     for ev, v in s["per_eval_set"].items():
         pl, sg = v["placebo"], v["sigma"]
-        body.append([ev, f"{_fmt(v['pooled']['rho'], 2)} ({_fmt(v['pooled']['p_value'], 2)})", _fmt(v["median_within"], 2),
-                     f"{_fmt(pl['median_rho_graph'], 2)} / {_fmt(pl['median_rho_awm'], 2)} ({_fmt(pl['p_mannwhitney'], 2)})",
+        body.append([ev, f"{_fmt(v['pooled']['rho'], 2)} ({_fmt(v['pooled']['p_value'], 2)})",
+                     _fmt(v["median_within"], 2),
+                     f"{_fmt(pl['median_rho_graph'], 2)} / {_fmt(pl['median_rho_awm'], 2)} "
+                     f"({_fmt(pl['p_mannwhitney'], 2)})",
                      _fmt(sg["rho_sigma_graph"], 2), _fmt(sg["rho_sigma_ood"], 2),
                      f"{_fmt(sg['rho_graph_ood_given_sigma'], 2)} ({_fmt(sg['p_graph_ood_given_sigma'], 2)})"])
     lines += [_md_table(header, body), ""]
@@ -1133,13 +1180,16 @@ def _section_structure(ctx, s: dict) -> str:
         lines.append(f"- Paper: within-cell ρ = +0.59 under adversarial evaluation, AWM placebo +0.69 (no difference, "
                      f"p = 0.29). Ours: {_fmt(w, 2)}; graph models {_fmt(pl['median_rho_graph'], 2)} vs AWM "
                      f"{_fmt(pl['median_rho_awm'], 2)} (p = {_fmt(pl['p_mannwhitney'], 2)}): placebo "
-                     f"{_verdict(None if not math.isfinite(_f(pl['p_mannwhitney'])) else _f(pl['p_mannwhitney']) > 0.05)} "
+                     f"""{_verdict(None if not math.isfinite(_f(pl['p_mannwhitney']))
+                                   else _f(pl['p_mannwhitney']) > 0.05)} """
                      f"(graph and graph-free models indistinguishable).")
-        lines.append(f"- Paper: σ drives both (ρ(σ, graph) = −0.75, ρ(σ, OOD) = −0.48); given σ the graph-OOD correlation is "
-                     f"−0.01. Ours: {_fmt(sg['rho_sigma_graph'], 2)}, {_fmt(sg['rho_sigma_ood'], 2)}; given σ "
-                     f"{_fmt(sg['rho_graph_ood_given_sigma'], 2)} (p = {_fmt(sg['p_graph_ood_given_sigma'], 2)}): "
-                     f"{_verdict(None if not math.isfinite(_f(sg['p_graph_ood_given_sigma'])) else _f(sg['p_graph_ood_given_sigma']) > 0.05)} "
-                     f"that no graph→error link survives conditioning"
+        lines.append("- Paper: σ drives both (ρ(σ, graph) = −0.75, ρ(σ, OOD) = −0.48); given σ the graph-OOD "
+                     f"correlation is −0.01. Ours: {_fmt(sg['rho_sigma_graph'], 2)}, {_fmt(sg['rho_sigma_ood'], 2)}; "
+                     f"given σ {_fmt(sg['rho_graph_ood_given_sigma'], 2)} (p = "
+                     f"{_fmt(sg['p_graph_ood_given_sigma'], 2)}): "
+                     f"""{_verdict(None if not math.isfinite(_f(sg['p_graph_ood_given_sigma']))
+                                   else _f(sg['p_graph_ood_given_sigma']) > 0.05)} """
+                     "that no graph→error link survives conditioning"
                      + (" (one training dataset per σ: the graph error is a function of σ, so there is no variation "
                         "left to test given σ; replicates > 1 in the profile would give one)"
                         if sg.get("graph_determined_by_sigma") else "") + ".")
@@ -1147,17 +1197,19 @@ def _section_structure(ctx, s: dict) -> str:
     if mp:
         body = [[NAMES.get(a, a), _fmt(v["median_ratio"], 3), f"{_fmt(v['ci_low'], 3)}–{_fmt(v['ci_high'], 3)}",
                  _fmt(v["wilcoxon_p"], 2), v["n"]] for a, v in mp.items()]
-        lines += ["", "Matched pairs, adversarial set: error of each graph model over AWM on the same dataset and seed.", "",
+        lines += ["", "Matched pairs, adversarial set: error of each graph model over AWM on the same dataset and "
+                      "seed.", "",
                   _md_table(["model", "median ratio", "95% CI", "Wilcoxon p", "pairs"], body), ""]
         sig_better = [a for a, v in mp.items() if v["wilcoxon_p"] < 0.05 and v["median_ratio"] < 1]
         if "icwm" in mp and abs(mp["icwm"]["median_ratio"] - 1) < 1e-9 and mp["icwm"]["wilcoxon_p"] >= 1:
-            lines.append("- ICWM / AWM is exactly 1 on every pair: with the fully open discovered input gate ICWM is the "
-                         "same network as AWM, so the graph-vs-no-graph and placebo comparisons are degenerate for ICWM "
-                         "in this env.")
+            lines.append("- ICWM / AWM is exactly 1 on every pair: with the fully open discovered input gate ICWM is "
+                         "the same network as AWM, so the graph-vs-no-graph and placebo comparisons are degenerate for "
+                         "ICWM in this env.")
         plain = [a for a in ("icwm", "focus", "bcwm") if a in mp]
         if plain:
-            lines.append(f"- Paper: receiving a graph gives no significant improvement to ICWM, FOCUS or BC-WM. Ours: "
-                         + ", ".join(f"{NAMES[a]} {_fmt(mp[a]['median_ratio'], 3)} (p = {_fmt(mp[a]['wilcoxon_p'], 2)})" for a in plain)
+            lines.append("- Paper: receiving a graph gives no significant improvement to ICWM, FOCUS or BC-WM. Ours: "
+                         + ", ".join(f"{NAMES[a]} {_fmt(mp[a]['median_ratio'], 3)} (p = {_fmt(mp[a]['wilcoxon_p'], 2)})"
+                                     for a in plain)
                          + f": {_verdict(not any(a in sig_better for a in plain))}.")
         if "ricwm" in mp:
             r = mp["ricwm"]
@@ -1172,35 +1224,39 @@ def _section_structure(ctx, s: dict) -> str:
     if sr:
         body = [[r["shift"], r["obs"], _fmt(r["median_ratio"], 3), f"{_fmt(r['ci_low'], 3)}–{_fmt(r['ci_high'], 3)}",
                  _fmt(r["wilcoxon_p"], 2), _fmt(r["share_icwm_better"], 2), r["n"]] for r in sr]
-        lines += ["", "Cell-paired ICWM / AWM error on the shifted layouts (all cells of both datasets, pooled over σ).", "",
-                  _md_table(["shift", "obs", "median ICWM/AWM", "95% CI", "Wilcoxon p", "share ICWM better", "cells"], body), ""]
+        lines += ["", "Cell-paired ICWM / AWM error on the shifted layouts (all cells of both datasets, pooled over "
+                      "σ).", "",
+                  _md_table(["shift", "obs", "median ICWM/AWM", "95% CI", "Wilcoxon p", "share ICWM better", "cells"],
+                            body), ""]
         easy = [r for r in sr if r["shift"] == "easy" and r["obs"] == "noisy"]
         if ctx.env == "give_way" and easy:
             v = easy[0]["median_ratio"]
-            lines.append(f"- Paper: on Easy Give-Way the mask stays within 4% of AWM (ICWM/AWM = 0.96 pooled, noisy obs), "
-                         f"a no-effect control. Ours: {_fmt(v, 3)}: {_verdict(_in(v, 0.85, 1.15))}.")
+            lines.append("- Paper: on Easy Give-Way the mask stays within 4% of AWM (ICWM/AWM = 0.96 pooled, noisy "
+                         f"obs), a no-effect control. Ours: {_fmt(v, 3)}: {_verdict(_in(v, 0.85, 1.15))}.")
         if ctx.env != "two_door":
             lines.append("- The stretched two_door partial-observation exception (ICWM/AWM = 0.53, p = 2.8e-15) is a "
                          "two_door result; this env has no stretched layout.")
     for f in s.get("figures", []):
         lines += ["", f"![{f}](figures/{f})", "",
-                  f"*Figure ({f}): (a) graph error of the training dataset's discovered mask against each run's adversarial "
-                  "error, coloured by σ, marker by architecture; (b) matched-pair error ratio of each graph model over AWM "
-                  "with its 95% bootstrap CI.*"]
+                  f"*Figure ({f}): (a) graph error of the training dataset's discovered mask against each run's "
+                  "adversarial error, coloured by σ, marker by architecture; (b) matched-pair error ratio of each "
+                  "graph model over AWM with its 95% bootstrap CI.*"]
     return "\n".join(lines)
 
 
 def _section_uncertainty(ctx, s: dict) -> str:
-    lines = [f"{s['n_fits']} spine-and-cloud fits (zuko NSF on the frozen spine's residuals; C-VAE: its own posterior), "
-             "in-distribution transitions from each model's validation split, out-of-distribution from the adversarial set; "
-             "width = std of the draws in units of the training target std, per physical dimension (derived rel.* columns "
-             "left out), inflation = OOD / ID width.", ""]
+    lines = [f"{s['n_fits']} spine-and-cloud fits (zuko NSF on the frozen spine's residuals; C-VAE: its own "
+             "posterior), in-distribution transitions from each model's validation split, out-of-distribution from the "
+             "adversarial set; width = std of the draws in units of the training target std, per physical dimension "
+             "(derived rel.* columns left out), inflation = OOD / ID width.", ""]
     header = ["model", "fits", "ID width (IQR)", "OOD width (IQR)", "median inflation", "share > 1.5x (IQR)"]
     share = {r["model"]: r for r in s["share"]}
     body = [[NAMES.get(w["model"], w["model"]), w["n_fits"],
              f"{_fmt(w['width_id'])} ({_fmt(w['width_id_q25'])}–{_fmt(w['width_id_q75'])})",
-             f"{_fmt(w['width_ood'])} ({_fmt(w['width_ood_q25'])}–{_fmt(w['width_ood_q75'])})", _fmt(w["median_inflation"], 3),
-             f"{_fmt(share[w['model']]['median_share'], 2)} ({_fmt(share[w['model']]['q25'], 2)}–{_fmt(share[w['model']]['q75'], 2)})"]
+             f"{_fmt(w['width_ood'])} ({_fmt(w['width_ood_q25'])}–{_fmt(w['width_ood_q75'])})",
+             _fmt(w["median_inflation"], 3),
+             f"{_fmt(share[w['model']]['median_share'], 2)} "
+             f"({_fmt(share[w['model']]['q25'], 2)}–{_fmt(share[w['model']]['q75'], 2)})"]
             for w in s["widths"]]
     lines += [_md_table(header, body), ""]
     t = {(r["model"], r["sigma"]): r for r in s["trend"]}
@@ -1208,40 +1264,43 @@ def _section_uncertainty(ctx, s: dict) -> str:
     if icwm:
         lines.append("- Paper: ICWM's inflation falls with σ, 3.1x (0.01) → 2.0x (0.5) → 1.0x (0.99). Ours: "
                      + ", ".join(f"{_fmt(r['median'], 3)}x (σ={r['sigma']:g})" for r in icwm)
-                     + f": {_verdict((icwm[0]['median'] > 1.5 and icwm[0]['median'] > icwm[-1]['median']) if len(icwm) > 1 else None)}"
+                     + f""": {_verdict((icwm[0]['median'] > 1.5 and icwm[0]['median'] > icwm[-1]['median'])
+                                       if len(icwm) > 1 else None)}"""
                      + (" (no inflation at the lowest σ: the OOD clouds are not wider than the ID ones)"
                         if icwm[0]['median'] <= 1.5 else "") + ".")
     sh = {r["model"]: r["median_share"] for r in s["share"]}
     reg = [sh[m] for m in ("icwm", "awm", "ricwm") if m in sh]
     if reg:
-        lines.append(f"- Claim C6 (paper: the median share of dimensions inflating > 1.5x is 14% for ICWM and 20% for AWM, "
-                     f"≤ 20%): ours ICWM {_fmt(sh.get('icwm'), 2)}, AWM {_fmt(sh.get('awm'), 2)}, R-ICWM {_fmt(sh.get('ricwm'), 2)}: "
-                     f"{_verdict(max(reg) <= 0.25)}" + (" (trivially: almost no dimension inflates at all)"
-                                                       if max(reg) < 0.05 else "") + ".")
+        lines.append("- Claim C6 (paper: the median share of dimensions inflating > 1.5x is 14% for ICWM and 20% for "
+                     f"AWM, ≤ 20%): ours ICWM {_fmt(sh.get('icwm'), 2)}, AWM {_fmt(sh.get('awm'), 2)}, R-ICWM "
+                     f"{_fmt(sh.get('ricwm'), 2)}: {_verdict(max(reg) <= 0.25)}"
+                     + (" (trivially: almost no dimension inflates at all)" if max(reg) < 0.05 else "") + ".")
     wt = {w["model"]: w for w in s["widths"]}
     if "cvae" in wt:
         c = wt["cvae"]
-        lines.append(f"- Paper: C-VAE saturated, width ≈ 0.9 in and out (median inflation 0.98); regressors 0.04–0.05 ID, "
-                     f"0.10–0.11 OOD. Ours: C-VAE {_fmt(c['width_id'])} / {_fmt(c['width_ood'])} (inflation "
-                     f"{_fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the ratio, "
-                     f"{_verdict(_f(c['width_id']) > 0.5)} on saturation (width ≈ 0.9).")
+        lines.append("- Paper: C-VAE saturated, width ≈ 0.9 in and out (median inflation 0.98); regressors 0.04–0.05 "
+                     f"ID, 0.10–0.11 OOD. Ours: C-VAE {_fmt(c['width_id'])} / {_fmt(c['width_ood'])} (inflation "
+                     f"{_fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the "
+                     f"ratio, {_verdict(_f(c['width_id']) > 0.5)} on saturation (width ≈ 0.9).")
     po = s.get("share_per_obs", {})
     to = s.get("trend_per_obs", {})
     if ctx.env == "give_way" and to:
-        med = {o: float(np.median([r["median"] for r in v if r["model"] in ("icwm", "awm", "ricwm")])) if v else float("nan")
+        med = {o: (float(np.median([r["median"] for r in v if r["model"] in ("icwm", "awm", "ricwm")])) if v
+                   else float("nan"))
                for o, v in to.items()}
         if "full" in med and "noisy" in med:
-            lines.append(f"- Paper: give_way full-observation fits inflate 4–7x while noisy ones stay at 1. Ours (median "
-                         f"over regressors and σ): full {_fmt(med['full'], 3)}x, noisy {_fmt(med['noisy'], 3)}x: "
-                         f"{_verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
+            lines.append("- Paper: give_way full-observation fits inflate 4–7x while noisy ones stay at 1. Ours "
+                         f"(median over regressors and σ): full {_fmt(med['full'], 3)}x, noisy "
+                         f"{_fmt(med['noisy'], 3)}x: {_verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
     _ = po
     for f in s.get("figures", []):
-        cap = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); (b) "
-                                  "inflation against training σ, median and IQR; (c) per-dimension inflation sorted in "
-                                  "decreasing order on a common rank scale, median and IQR over fits (1.5x dotted).",
+        cap = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); "
+                                  "(b) inflation against training σ, median and IQR; (c) per-dimension inflation "
+                                  "sorted in decreasing order on a common rank scale, median and IQR over fits (1.5x "
+                                  "dotted).",
                "uncertainty-scene.png": "spine + cloud draws of each agent's next position over the scene for one "
-                                        "in-distribution (green) and one out-of-distribution (red) transition; the agents "
-                                        "are drawn at s_t, + marks the true s_{t+1}."}.get(f, "")
+                                        "in-distribution (green) and one out-of-distribution (red) transition; the "
+                                        "agents are drawn at s_t, + marks the true s_{t+1}."}.get(f, "")
         lines += ["", f"![{f}](figures/{f})", "", f"*Figure ({f}): {cap}*"]
     return "\n".join(lines)
 

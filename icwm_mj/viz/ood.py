@@ -211,7 +211,8 @@ def regions_figure(path: str | os.PathLike, layout: Layout, centres: np.ndarray,
             ax.bar(np.arange(len(regs)) + mi * width, np.nan_to_num(vals, nan=0.0), width,
                    color=MODEL_COLORS.get(m, None), label=m)
         ax.set_xticks(np.arange(len(regs)) + 0.4 - width / 2, regs)
-        top = max([v for (ln, _), d in medians.items() if ln == lay_name for v in d.values() if np.isfinite(v)] or [1.0])
+        top = max([v for (ln, _), d in medians.items() if ln == lay_name for v in d.values() if np.isfinite(v)]
+                  or [1.0])
         ax.set_yscale("symlog", linthresh=max(top, 1e-12) * 1e-3)    # |Δ| can be exactly 0 (geometry unchanged)
         ax.set_ylabel("median err" if lay_name == "source" else "median |Δ| / novel err", fontsize=7)
         ax.set_title(lay_name, fontsize=8)
@@ -261,13 +262,15 @@ def ablation_figure(path: str | os.PathLike, rows: Sequence[Mapping], curve: Seq
     for mi, mask in enumerate(masks):
         for k, arch in enumerate(archs):
             v = np.array([r["rel_error"] / disc[tuple(r[q] for q in key)] for r in rows
-                          if r["mask"] == mask and r["arch"] == arch and disc.get(tuple(r[q] for q in key), 0) > 0], float)
+                          if r["mask"] == mask and r["arch"] == arch and disc.get(tuple(r[q] for q in key), 0) > 0],
+                         float)
             v = v[np.isfinite(v) & (v > 0)]
             pos = mi + (k - (len(archs) - 1) / 2) * width
             col = MODEL_COLORS.get(arch, "k")
             if v.size:
                 a.boxplot(v, positions=[pos], widths=width * 0.8, showfliers=False, medianprops=dict(color=col))
-                a.scatter(np.full(v.size, pos) + np.random.default_rng(mi * 10 + k).uniform(-0.25, 0.25, v.size) * width,
+                a.scatter(np.full(v.size, pos)
+                          + np.random.default_rng(mi * 10 + k).uniform(-0.25, 0.25, v.size) * width,
                           v, s=4, color=col, alpha=0.5)
     a.set_xticks(range(len(masks)), [short.get(m, m) for m in masks], fontsize=8)
     a.axhline(1.0, color="k", linestyle=":", linewidth=0.7)
