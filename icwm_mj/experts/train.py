@@ -543,6 +543,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.env not in PAPER:
         p.error(f"env {a.env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
+    if a.frames <= 0:
+        p.error(f"--frames must be positive, got {a.frames}")
     over = {k: v for k, v in dict(worlds=a.worlds, rollout_steps=a.rollout_steps, epochs=a.epochs,
                                   minibatch=a.minibatch, eval_every=a.eval_every, lr=a.lr,
                                   eval_episodes=a.eval_episodes, shaping=a.shaping, bc_rounds=a.bc_rounds,

@@ -73,6 +73,15 @@ def test_resume_refuses_other_env(run):
         train_main(["--env", "navigation", "--agents", "3", "--frames", "1200", "--out", str(out), "--no-progress"])
 
 
+@pytest.mark.parametrize("frames", ["0", "-1"])
+def test_non_positive_frames_refused(frames, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        train_main(["--env", "give_way", "--frames", frames, "--out", str(tmp_path / "x"), "--no-progress"])
+    assert exit_info.value.code == 2
+    assert "--frames must be positive" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
 def test_two_door_shaping_is_potential_based():
     from icwm_mj.experts.train import SHAPING, ShapedWorlds
     sim = make("two_door", batch=4, seed=0)
