@@ -889,6 +889,16 @@ def _verdict(ok: bool | None) -> str:
     return {True: "**agree**", False: "**disagree**", None: "**inconclusive**"}[ok]
 
 
+def _figure_lines(figures: list[str], captions: dict[str, str] | str) -> list[str]:
+    """Markdown for each figure file: the image, then its caption line (``captions`` by file name, or one
+    caption for every figure)."""
+    lines: list[str] = []
+    for f in figures:
+        cap = captions.get(f, "") if isinstance(captions, dict) else captions
+        lines += ["", f"![{f}](figures/{f})", "", f"*Figure ({f}): {cap}*"]
+    return lines
+
+
 def _in(v: float, lo: float, hi: float, slack: float = 0.0) -> bool | None:
     if not math.isfinite(v):
         return None
@@ -1077,18 +1087,17 @@ def _section_layout_shift(ctx, s: dict) -> str:
             lines.append("- Paper: R-ICWM's edge grows as the training speed drops (Wall −0.11..+0.34, Notch −0.55 at "
                          f"σ = 0.5, −1.26 at 0.99). Ours (source layout, median over σ): Wall {_fmt(wm, 2)}, Notch "
                          f"{_fmt(nm, 2)}: {_verdict(nm < wm and nm < 0)}.")
-    for f in s.get("figures", []):
-        cap = {"layout-shift-delta.png": "Δ(x, y) = err_shifted − err_source per cell over each shifted layout's "
-                                         "geometry (symmetric-log diverging scale); hatched: cells with no source "
-                                         "counterpart, coloured by their raw error; labels: ρ_dyn, ρ_pos and the "
-                                         "novel/shared ratio.",
-               "layout-shift-regions.png": "give_way's regions drawn on the geometry (wall grey, connector gold, notch "
-                                           "red) above the per-region medians of every model: raw err on the source, "
-                                           "|Δ| on shared cells and raw err on novel cells for the shifts.",
-               "layout-shift-velocity.png": "R-ICWM − ICWM in log10 velocity-only error per region against the "
-                                            "region's median training speed, one panel per layout; marker: "
-                                            "σ."}.get(f, "")
-        lines += ["", f"![{f}](figures/{f})", "", f"*Figure ({f}): {cap}*"]
+    captions = {"layout-shift-delta.png": "Δ(x, y) = err_shifted − err_source per cell over each shifted layout's "
+                                          "geometry (symmetric-log diverging scale); hatched: cells with no source "
+                                          "counterpart, coloured by their raw error; labels: ρ_dyn, ρ_pos and the "
+                                          "novel/shared ratio.",
+                "layout-shift-regions.png": "give_way's regions drawn on the geometry (wall grey, connector gold, "
+                                            "notch red) above the per-region medians of every model: raw err on the "
+                                            "source, |Δ| on shared cells and raw err on novel cells for the shifts.",
+                "layout-shift-velocity.png": "R-ICWM − ICWM in log10 velocity-only error per region against the "
+                                             "region's median training speed, one panel per layout; marker: "
+                                             "σ."}
+    lines += _figure_lines(s.get("figures", []), captions)
     return "\n".join(lines)
 
 
@@ -1148,11 +1157,10 @@ def _section_mask_ablation(ctx, s: dict) -> str:
                          f"{'holds' if ig[obs]['ordering_holds'] else 'does not hold'}); corruption cost "
                          f"{_fmt(g['corruption_cost'], 3)}x vs {_fmt(ig[obs]['corruption_cost'], 3)}x with the input "
                          "gate.")
-    for f in s.get("figures", []):
-        lines += ["", f"![{f}](figures/{f})", "",
-                  f"*Figure ({f}): (a) each mask's relative error over the discovered mask's on the same (obs, "
-                  "architecture, σ, seed, evaluation set), boxes per architecture, log scale (1 = discovered); (b) the "
-                  "paired corrupted / discovered ratio against training σ, median and IQR.*"]
+    lines += _figure_lines(s.get("figures", []),
+                           "(a) each mask's relative error over the discovered mask's on the same (obs, architecture, "
+                           "σ, seed, evaluation set), boxes per architecture, log scale (1 = discovered); (b) the "
+                           "paired corrupted / discovered ratio against training σ, median and IQR.")
     return "\n".join(lines)
 
 
@@ -1236,11 +1244,10 @@ def _section_structure(ctx, s: dict) -> str:
         if ctx.env != "two_door":
             lines.append("- The stretched two_door partial-observation exception (ICWM/AWM = 0.53, p = 2.8e-15) is a "
                          "two_door result; this env has no stretched layout.")
-    for f in s.get("figures", []):
-        lines += ["", f"![{f}](figures/{f})", "",
-                  f"*Figure ({f}): (a) graph error of the training dataset's discovered mask against each run's "
-                  "adversarial error, coloured by σ, marker by architecture; (b) matched-pair error ratio of each "
-                  "graph model over AWM with its 95% bootstrap CI.*"]
+    lines += _figure_lines(s.get("figures", []),
+                           "(a) graph error of the training dataset's discovered mask against each run's adversarial "
+                           "error, coloured by σ, marker by architecture; (b) matched-pair error ratio of each graph "
+                           "model over AWM with its 95% bootstrap CI.")
     return "\n".join(lines)
 
 
@@ -1293,15 +1300,14 @@ def _section_uncertainty(ctx, s: dict) -> str:
                          f"(median over regressors and σ): full {_fmt(med['full'], 3)}x, noisy "
                          f"{_fmt(med['noisy'], 3)}x: {_verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
     _ = po
-    for f in s.get("figures", []):
-        cap = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); "
-                                  "(b) inflation against training σ, median and IQR; (c) per-dimension inflation "
-                                  "sorted in decreasing order on a common rank scale, median and IQR over fits (1.5x "
-                                  "dotted).",
-               "uncertainty-scene.png": "spine + cloud draws of each agent's next position over the scene for one "
-                                        "in-distribution (green) and one out-of-distribution (red) transition; the "
-                                        "agents are drawn at s_t, + marks the true s_{t+1}."}.get(f, "")
-        lines += ["", f"![{f}](figures/{f})", "", f"*Figure ({f}): {cap}*"]
+    captions = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); "
+                                   "(b) inflation against training σ, median and IQR; (c) per-dimension inflation "
+                                   "sorted in decreasing order on a common rank scale, median and IQR over fits (1.5x "
+                                   "dotted).",
+                "uncertainty-scene.png": "spine + cloud draws of each agent's next position over the scene for one "
+                                         "in-distribution (green) and one out-of-distribution (red) transition; the "
+                                         "agents are drawn at s_t, + marks the true s_{t+1}."}
+    lines += _figure_lines(s.get("figures", []), captions)
     return "\n".join(lines)
 
 
