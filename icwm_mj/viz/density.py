@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from icwm_mj.io import atomic_write_bytes, atomic_write_text
-from icwm_mj.viz.replay import DEFAULT_HOST, ViewError, start_viser
+from icwm_mj.viz.replay import DEFAULT_HOST, ViewError, recording_serializers, start_viser, write_recordings
 from icwm_mj.viz.scene3d import SceneDrawer, scene_geometry, set_camera
 
 ZONE_COLOR = (0, 200, 230)
@@ -294,18 +293,12 @@ def record_density(layout, maps: Sequence[DensityMap], *, viser_out=None, html_o
     server = start_viser(DEFAULT_HOST, 0)
     try:
         scene = DensityScene(server, layout, maps, f"{layout.env}: {layout.name} error density")
-        serializers = [server.get_scene_serializer() for _ in (viser_out, html_out) if _ is not None]
+        serializers = recording_serializers(server, viser_out, html_out)
         for k in range(len(maps)):
             scene.show(k)
-            for s in serializers:
+            for s in serializers.values():
                 s.insert_sleep(seconds_per_frame)
-        out, i = {}, 0
-        if viser_out is not None:
-            out["viser"] = atomic_write_bytes(viser_out, serializers[i].serialize())
-            i += 1
-        if html_out is not None:
-            out["html"] = atomic_write_text(html_out, serializers[i].as_html(dark_mode=dark_mode))
-        return out
+        return write_recordings(serializers, viser_out=viser_out, html_out=html_out, dark_mode=dark_mode)
     finally:
         with contextlib.redirect_stdout(None):
             server.stop()

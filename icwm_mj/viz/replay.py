@@ -458,6 +458,24 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
 
 
 # ---------------------------------------------------------------------------- headless recording
+def recording_serializers(server, viser_out, html_out) -> dict[str, Any]:
+    """One scene serializer per requested output (``viser`` and/or ``html``), started now so each
+    records every later scene change and ``insert_sleep``."""
+    wanted = {"viser": viser_out, "html": html_out}
+    return {kind: server.get_scene_serializer() for kind, path in wanted.items() if path is not None}
+
+
+def write_recordings(serializers: Mapping[str, Any], *, viser_out, html_out,
+                     dark_mode: bool = False) -> dict[str, Path]:
+    """Write what ``recording_serializers`` recorded, atomically: the ``.viser`` file and/or the HTML."""
+    out = {}
+    if "viser" in serializers:
+        out["viser"] = atomic_write_bytes(viser_out, serializers["viser"].serialize())
+    if "html" in serializers:
+        out["html"] = atomic_write_text(html_out, serializers["html"].as_html(dark_mode=dark_mode))
+    return out
+
+
 def record_replay(source: Source, *, viser_out: str | Path | None = None, html_out: str | Path | None = None,
                   episode: int = 0, fps: float = 10.0, trail: int = 30, max_steps: int | None = None,
                   dark_mode: bool = False, hold_s: float = 0.0) -> dict[str, Path]:
@@ -480,24 +498,17 @@ def record_replay(source: Source, *, viser_out: str | Path | None = None, html_o
         if pred is not None:
             pred.update({})
         truth.update(source.state_at(episode, 0))
-        serializers = [server.get_scene_serializer() for _ in (viser_out, html_out) if _ is not None]
+        serializers = recording_serializers(server, viser_out, html_out)
         for t in range(1, T + 1):
-            for s in serializers:
+            for s in serializers.values():
                 s.insert_sleep(1.0 / fps)
             truth.update(source.state_at(episode, t))
             if pred is not None:
                 pred.update(dict(zip(source.state_names, ep.predictions[t - 1].tolist())))
             label.text = frame_label(source, episode, t)
-        for s in serializers:
+        for s in serializers.values():
             s.insert_sleep(1.0 / fps + max(hold_s, 0.0))
-        out = {}
-        k = 0
-        if viser_out is not None:
-            out["viser"] = atomic_write_bytes(viser_out, serializers[k].serialize())
-            k += 1
-        if html_out is not None:
-            out["html"] = atomic_write_text(html_out, serializers[k].as_html(dark_mode=dark_mode))
-        return out
+        return write_recordings(serializers, viser_out=viser_out, html_out=html_out, dark_mode=dark_mode)
     finally:
         with contextlib.redirect_stdout(None):
             server.stop()
