@@ -50,6 +50,16 @@ def _save(fig: plt.Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def _save_map_grid(fig: plt.Figure, axes, sm, label: str, title: str, path: str | os.PathLike) -> Path:
+    """Finish a rows x cols grid of scene maps: spacing, one shared colour bar (when a panel drew), title, save."""
+    fig.subplots_adjust(hspace=0.55, wspace=0.15)
+    if sm is not None:
+        fig.colorbar(sm, ax=axes, shrink=0.8, label=label)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
 def _panel_size(layout: Layout, width: float = 6.0) -> tuple[float, float]:
     (x0, y0), (x1, y1) = layout.bounds.lo, layout.bounds.hi
     return width, max(1.1, width * (y1 - y0) / (x1 - x0) + 0.45)
@@ -142,12 +152,7 @@ def error_density_figure(path: str | os.PathLike, layout: Layout, panels: Mappin
             if "label" in p:
                 ax.text(0.01, 0.02, p["label"], transform=ax.transAxes, fontsize=6.5, color="w", zorder=9,
                         bbox=dict(facecolor="k", alpha=0.55, pad=1.2, edgecolor="none"))
-    fig.subplots_adjust(hspace=0.55, wspace=0.15)
-    if sm is not None:
-        fig.colorbar(sm, ax=axes, shrink=0.8, label="err (dynamic dims, per-dim std units)")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return _save_map_grid(fig, axes, sm, "err (dynamic dims, per-dim std units)", title, path)
 
 
 def delta_figure(path: str | os.PathLike, layouts: Mapping[str, Layout], panels: Mapping[tuple[str, str], Mapping],
@@ -181,12 +186,7 @@ def delta_figure(path: str | os.PathLike, layouts: Mapping[str, Layout], panels:
             if "label" in p:
                 ax.text(0.01, 0.02, p["label"], transform=ax.transAxes, fontsize=6.5, zorder=9,
                         bbox=dict(facecolor="w", alpha=0.7, pad=1.2, edgecolor="none"))
-    fig.subplots_adjust(hspace=0.55, wspace=0.15)
-    if sm is not None:
-        fig.colorbar(sm, ax=axes, shrink=0.8, label="Δ err (shared cells); raw err on hatched novel cells")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return _save_map_grid(fig, axes, sm, "Δ err (shared cells); raw err on hatched novel cells", title, path)
 
 
 def regions_figure(path: str | os.PathLike, layout: Layout, centres: np.ndarray, regions: np.ndarray,
