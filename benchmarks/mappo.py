@@ -11,7 +11,7 @@ Rows (same networks, same frames per batch, same PPO epochs and minibatch size, 
     ``ReplayBuffer(LazyTensorStorage, SamplerWithoutReplacement)``, ``ClipPPOLoss`` + GAE, Adam
     and grad-norm clipping. Needs ``vmas`` (the ``bench`` extra); skipped without it.
 
-Both use the networks of our navigation expert (``PAPER["navigation"]``: actor and critic 64x2,
+Both use the networks of our navigation expert (``settings_for("navigation").mappo``: actor and critic 64x2,
 ReLU, share_params=False) and its batch (64 worlds x 100 steps = 6,400 frames, 8 epochs of
 minibatch 800). A frame is one step of one world (torchrl's ``tensordict.numel()``). CPU time is
 ``time.process_time``; the two loops are timed in alternating rounds and the median is reported.
@@ -139,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.quick:
         a.iterations, a.rounds = 1, 3
     torch.set_num_threads(1)
-    from icwm_mj.experts.mappo import PAPER
-    cfg = PAPER["navigation"]
+    from icwm_mj.settings import settings_for
+    cfg = settings_for("navigation").mappo
     loops = {"ours": ours(cfg)}
     ref = torchrl_reference(cfg)
     if ref is not None:

@@ -28,9 +28,10 @@ import numpy as np
 
 from icwm_mj.discovery.study import METRICS, STUDY_SIGMAS, sigma_study, spearman_table
 from icwm_mj.io import atomic_write_text
+from icwm_mj.settings import env_names
 
 OUT = Path("results/discovery")
-ENVS = ("give_way", "navigation", "two_door")
+ENVS = tuple(sorted(env_names()))
 FIG_METRICS = (("shd", "SHD (binary)"), ("spectral_binary", "spectral (binary)"),
                ("frobenius_binary", "Frobenius (binary)"), ("l1_shd", "SHD (soft, κ=1)"),
                ("spectral", "spectral (soft, κ=1)"), ("frobenius", "Frobenius (soft, κ=1)"),

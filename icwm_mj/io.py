@@ -106,6 +106,11 @@ class ManifestError(ValueError):
         super().__init__(f"{self.path}: {field}: {message}")
 
 
+class CheckpointError(ValueError):
+    """A checkpoint folder (a world model, a spine-and-cloud flow, a MAPPO policy) is missing a file,
+    is corrupt, or does not match its manifest; the message names the field."""
+
+
 def canonical_json(value: object) -> bytes:
     """The bytes a manifest hash is taken over: sorted keys, no whitespace, UTF-8."""
     return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode()

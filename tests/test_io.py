@@ -239,3 +239,11 @@ def test_a_writer_killed_mid_write_leaves_a_temp_the_next_write_removes(tmp_path
     assert len(left) == 1 and left[0].stat().st_size == 1 << 20 and not target.exists()
     atomic_write_bytes(target, b"done")
     assert not list(tmp_path.glob(".big.arrow.*.tmp")) and target.read_bytes() == b"done"
+
+
+def test_one_checkpoint_error_for_every_checkpoint():
+    from icwm_mj.experts import mappo
+    from icwm_mj.io import CheckpointError
+    from icwm_mj.models import CheckpointError as ModelCheckpointError
+    assert mappo.CheckpointError is ModelCheckpointError is CheckpointError
+    assert issubclass(CheckpointError, ValueError)

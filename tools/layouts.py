@@ -22,12 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from icwm_mj.envs.registry import ENVS, make
+from icwm_mj.envs.registry import make, sim_class
 from icwm_mj.io import sha256_file, write_manifest
 from icwm_mj.scenes.builder import export_mjcf
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.layout import Layout, LayoutError
 from icwm_mj.scenes.shifts import SHIFTS, apply_shifts
+from icwm_mj.settings import check_args, env_names
 from icwm_mj.viz.layout import save_layout
 
 DEFAULT_OUT = Path("out/layouts")
@@ -35,14 +36,16 @@ DEFAULT_OUT = Path("out/layouts")
 
 def build(layout: Layout, out: Path) -> dict[str, Path]:
     """Check ``layout`` loads and steps in its env, then write TOML, MJCF, PNG and manifest."""
-    if layout.env not in ENVS:
-        raise LayoutError("env", f"unknown env {layout.env!r} (known: {', '.join(sorted(ENVS))})")
+    try:
+        check_args(layout.env)
+    except ValueError as e:
+        raise LayoutError("env", str(e)) from None
     sim = make(layout.env, layout=layout, seed=0)
     sim.step(np.zeros((1, sim.n_agents, sim.action_dim)))
     stem = f"{layout.env}_{layout.name.replace('+', '_')}"
     files = {
         "spec": layout.save(out / f"{stem}.toml"),
-        "mjcf": export_mjcf(layout, ENVS[layout.env].physics(), out / f"{stem}.xml"),
+        "mjcf": export_mjcf(layout, sim_class(layout.env).physics(), out / f"{stem}.xml"),
         "png": save_layout(layout, out / f"{stem}.png"),
     }
     manifest = {"format": "icwm-mj/layout", "schema_version": 1, "env": layout.env, "name": layout.name,
@@ -56,7 +59,7 @@ def build(layout: Layout, out: Path) -> dict[str, Path]:
 def gallery(out: Path) -> list[Path]:
     """PNG top views of every env's default and every shift, each with a start state (seed 0)."""
     paths = []
-    for env in ENVS:
+    for env in env_names():
         for name in ["default", *SHIFTS.get(env, {})]:
             layout = default_layout(env)
             if name != "default":
@@ -69,7 +72,7 @@ def gallery(out: Path) -> list[Path]:
 
 def listing() -> str:
     lines = []
-    for env in ENVS:
+    for env in env_names():
         shifts = SHIFTS.get(env, {})
         lines.append(f"{env}: " + (", ".join(shifts) if shifts else "(no shifts)"))
         lines += [f"  {s.name:12s} {s.description}" for s in shifts.values()]
@@ -79,7 +82,7 @@ def listing() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.layouts", description=__doc__.splitlines()[0])
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--env", choices=sorted(ENVS), help="start from this env's default layout")
+    src.add_argument("--env", choices=sorted(env_names()), help="start from this env's default layout")
     src.add_argument("--spec", type=Path, help="start from a layout TOML file")
     p.add_argument("--shift", action="append", default=[], metavar="NAME",
                    help="apply a shift (repeatable, applied in order)")

@@ -1,7 +1,8 @@
 """Training datasets D^N_sigma and the held-out evaluation sets, with their profiles.
 
 Cardinalities follow the paper's Appendix "Dataset Cardinality and Evaluation" (starred entries of
-its sample-complexity table; ``paper-high`` the double-starred ones). Evaluation sets are the
+its sample-complexity table; ``paper-high`` the double-starred ones): each env's record in
+:mod:`icwm_mj.settings` holds them (``cardinality``, ``cardinality_high``). Evaluation sets are the
 paper's three 50-episode sets: biased-optimal (sigma = 0.5), random (sigma = 0.9) and adversarial
 (the paper's start states, expert actions; in navigation half of the agents drive north-east).
 """
@@ -19,11 +20,12 @@ import numpy as np
 
 from icwm_mj.collect.mixture import Behaviour, FixedActionOverride, SigmaMixture
 from icwm_mj.collect.rollout import StartHook, rollout
-from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, read_manifest, save_dataset
+from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, read_dataset_manifest, save_dataset
 from icwm_mj.envs.core import Sim
-from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
+from icwm_mj.envs.registry import make, resolve_layout
 from icwm_mj.experts.base import Expert
 from icwm_mj.scenes.layout import Layout
+from icwm_mj.settings import SETTINGS, check_args, settings_for
 
 SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.99)
 """The paper's training strengths, plus sigma = 0 (pure expert) for FOCUS and BC-WM."""
@@ -32,19 +34,12 @@ EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
 KINDS = ("train",) + tuple(EVAL_SIGMA)
 NORTH_EAST = (1 / math.sqrt(2), 1 / math.sqrt(2))
 
-# (env, n_agents, obs) -> transitions; obs None = every observation mode
-PAPER_CARDINALITY: dict[tuple[str, int, str | None], int] = {
-    ("give_way", 2, None): 30_030,
-    ("two_door", 2, None): 84_000,
-    ("navigation", 2, "full"): 315_700,
-    ("navigation", 2, "partial"): 285_285,
-    ("navigation", 3, None): 35_376,
-    ("navigation", 4, None): 74_496,
-}
-PAPER_HIGH_CARDINALITY: dict[tuple[str, int, str | None], int] = {
-    ("give_way", 2, None): 119_886,
-    ("two_door", 2, None): 2_021_250,
-}
+
+
+def _cardinality_table(field: str) -> dict[tuple[str, int, str | None], int]:
+    """(env, n_agents, obs) -> transitions over every env's record (``EnvSettings.<field>``);
+    obs None = every observation mode."""
+    return {(env, n, obs): count for env, s in SETTINGS.items() for (n, obs), count in getattr(s, field).items()}
 
 
 @dataclass(frozen=True)
@@ -85,8 +80,8 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "smoke": Profile("smoke", transitions=2_000, eval_episodes=4, eval_max_steps=100, probe_per_cell=4,
                      probe_coarsen=2.0, batch=32),
-    "paper": Profile("paper", cardinality=PAPER_CARDINALITY),
-    "paper-high": Profile("paper-high", cardinality=PAPER_HIGH_CARDINALITY),
+    "paper": Profile("paper", cardinality=_cardinality_table("cardinality")),
+    "paper-high": Profile("paper-high", cardinality=_cardinality_table("cardinality_high")),
 }
 
 
@@ -119,14 +114,10 @@ class CollectSpec:
     batch: int = 64
 
     def __post_init__(self) -> None:
-        if self.env not in ENVS:
-            raise ValueError(f"env {self.env!r}: unknown (known: {', '.join(sorted(ENVS))})")
+        check_args(self.env)
         if self.kind not in KINDS:
             raise ValueError(f"kind {self.kind!r}: must be one of {KINDS}")
-        if self.obs not in ENVS[self.env].obs_modes:
-            raise ValueError(f"obs {self.obs!r}: env {self.env!r} supports {ENVS[self.env].obs_modes}")
-        if self.n_agents is not None and self.n_agents not in AGENT_COUNTS[self.env]:
-            raise ValueError(f"n_agents={self.n_agents}: env {self.env!r} supports {AGENT_COUNTS[self.env]}")
+        check_args(self.env, self.obs, self.n_agents)
         if isinstance(self.sigma, bool) or not isinstance(self.sigma, (int, float)) or not 0 <= self.sigma <= 1:
             raise ValueError(f"sigma must be a number in [0, 1], got {self.sigma!r}")
         if (self.transitions is None) == (self.episodes is None):
@@ -137,7 +128,7 @@ class CollectSpec:
 
     @property
     def agents(self) -> int:
-        return self.n_agents if self.n_agents is not None else AGENT_COUNTS[self.env][0]
+        return self.n_agents if self.n_agents is not None else settings_for(self.env).default_agents
 
     @property
     def stem(self) -> str:
@@ -246,7 +237,7 @@ def collect_to(path: str | Path, spec: CollectSpec, expert: Expert, *, layout: L
     lay = resolve_layout(spec.env, layout, spec.n_agents)
     if path.with_suffix(".json").exists():
         try:
-            existing = read_manifest(path)
+            existing = read_dataset_manifest(path)
         except DatasetFileError:
             existing = None                    # a broken manifest: collect again
         if existing is not None and existing.get("config") == _manifest_config(spec, expert, lay):
@@ -266,7 +257,7 @@ def train_specs(env: str, profile: Profile | str, *, obs: str = "full", n_agents
                 sigmas: tuple[float, ...] = SIGMAS, seed: int = 0) -> list[CollectSpec]:
     """The D^N_sigma specs of ``env`` under ``profile``, one per sigma."""
     prof = PROFILES[profile] if isinstance(profile, str) else profile
-    n = n_agents if n_agents is not None else AGENT_COUNTS[env][0]
+    n = n_agents if n_agents is not None else check_args(env).default_agents
     count = prof.train_transitions(env, n, obs)
     return [CollectSpec(env, "train", obs, n_agents, s, transitions=count, seed=seed, batch=prof.batch)
             for s in sigmas]

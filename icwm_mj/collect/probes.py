@@ -25,15 +25,14 @@ import numpy as np
 from icwm_mj.collect.datasets import derive_seeds
 from icwm_mj.collect.mixture import FixedActionOverride, UniformRandom
 from icwm_mj.collect.rollout import rollout
-from icwm_mj.collect.storage import Dataset, DatasetFileError, read_manifest, save_dataset, verify_file
+from icwm_mj.collect.storage import Dataset, DatasetFileError, read_dataset_manifest, save_dataset, verify_file
 from icwm_mj.envs.core import Sim
-from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
+from icwm_mj.envs.registry import make, resolve_layout
 from icwm_mj.scenes.layout import Layout
+from icwm_mj.settings import check_args, settings_for
 
-PAPER_PER_CELL = {"two_door": 200}
-DEFAULT_PER_CELL = 100
-RESOLUTION = {"navigation": 0.1, "give_way": 0.04}
-"""Probe grid cell size per env (m). two_door uses the cells of its 13 x 6 room grid."""
+# per env (icwm_mj.settings): probe_per_cell (the paper's 200 for two_door, 100 otherwise) and
+# probe_resolution (grid cell size in m; two_door: the cells of its 13 x 6 room grid)
 
 
 @dataclass(frozen=True)
@@ -44,8 +43,9 @@ class ProbeSpec:
         env, obs, n_agents: as for :class:`~icwm_mj.collect.datasets.CollectSpec`.
         pinned: the agent held on its goal.
         sweep: the agent placed at every cell (None: ``(pinned + 1) % n``).
-        per_cell: transitions per cell (None: paper's 200 for two_door, 100 otherwise).
-        resolution: grid cell size (None: the env's ``RESOLUTION``).
+        per_cell: transitions per cell (None: the env's ``probe_per_cell``, the paper's 200 for
+            two_door, 100 otherwise).
+        resolution: grid cell size (None: the env's ``probe_resolution``).
         seed: base seed.
         batch: worlds stepped together.
     """
@@ -61,13 +61,12 @@ class ProbeSpec:
     batch: int = 256
 
     def __post_init__(self) -> None:
-        if self.env not in ENVS:
-            raise ValueError(f"env {self.env!r}: unknown (known: {', '.join(sorted(ENVS))})")
-        n = self.n_agents if self.n_agents is not None else AGENT_COUNTS[self.env][0]
+        record = check_args(self.env)
+        n = self.n_agents if self.n_agents is not None else record.default_agents
         sweep = (self.pinned + 1) % n if self.sweep is None else self.sweep
         if not 0 <= self.pinned < n or not 0 <= sweep < n or sweep == self.pinned:
             raise ValueError(f"pinned={self.pinned}, sweep={self.sweep}: need two different agents in 0..{n - 1}")
-        per_cell = self.per_cell if self.per_cell is not None else PAPER_PER_CELL.get(self.env, DEFAULT_PER_CELL)
+        per_cell = self.per_cell if self.per_cell is not None else record.probe_per_cell
         if not isinstance(per_cell, int) or per_cell < 1:
             raise ValueError(f"per_cell must be a positive integer, got {self.per_cell!r}")
         if self.resolution is not None and not self.resolution > 0:
@@ -82,8 +81,9 @@ class ProbeSpec:
 
 def probe_resolution(layout: Layout) -> float:
     """The env's probe cell size; two_door: its room width over 13 (the paper's 13 x 6 grid)."""
-    if layout.env in RESOLUTION:
-        return RESOLUTION[layout.env]
+    res = settings_for(layout.env).probe_resolution
+    if res is not None:
+        return res
     (x0, _), (x1, _) = layout.bounds.lo, layout.bounds.hi
     return (x1 - x0) / 13.0
 
@@ -183,7 +183,7 @@ def collect_probe(spec: ProbeSpec, *, layout: Layout | str | None = None, progre
 def _finished(path: Path, config: dict) -> bool:
     """A verified probe file of this config is already at ``path`` (resume)."""
     try:
-        manifest = read_manifest(path)
+        manifest = read_dataset_manifest(path)
         if manifest.get("config") != config:
             return False
         verify_file(path, manifest)

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from icwm_mj.data import Transitions
 from icwm_mj.envs.schema import Schema
-from icwm_mj.io import ManifestError, atomic_write_bytes, verify_data, write_manifest
-from icwm_mj.io import read_manifest as read_sealed
+from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 
 FORMAT = "icwm-mj/collect-dataset"
 SCHEMA_VERSION = 1
@@ -128,11 +128,9 @@ class Dataset:
         return out
 
     # ------------------------------------------------------------------ views for later stages
-    def transitions(self):
-        """The world-model contract :class:`icwm_mj.models.data.Transitions`: rows
+    def transitions(self) -> Transitions:
+        """The world-model contract :class:`icwm_mj.data.Transitions`: rows
         (s_t, a_t, s_{t+1}, episode_id), each episode contiguous and in time order."""
-        from icwm_mj.models.data import Transitions
-
         rows = self._action_rows()
         ids = np.repeat(np.arange(self.n_episodes, dtype=np.int64), self.lengths)
         return Transitions(self.states[rows], self.actions[rows], self.states[rows + 1], ids,
@@ -219,12 +217,12 @@ def save_dataset(ds: Dataset, path: str | os.PathLike) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- reading
-def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
+def read_dataset_manifest(path: str | os.PathLike) -> dict[str, Any]:
     """The manifest of dataset ``path`` (``.arrow``), verified against its self-hash (any edit
     is refused naming the field) and checked for format and version."""
     mpath = manifest_path(path)
     try:
-        manifest = read_sealed(mpath, format=FORMAT, schema_version=SCHEMA_VERSION)
+        manifest = read_manifest(mpath, format=FORMAT, schema_version=SCHEMA_VERSION)
     except ManifestError as exc:
         raise DatasetFileError(exc.path, exc.field, exc.reason) from exc
     for key in ("bytes", "sha256", "state_schema", "action_schema", "episodes", "transitions", "n_agents", "obs_dim"):
@@ -255,7 +253,7 @@ def _column(table: pa.Table, name: str, width: int, path: Path) -> np.ndarray:
 def load_dataset(path: str | os.PathLike) -> Dataset:
     """Read a dataset written by :func:`save_dataset`, verifying size, hash and shapes."""
     path = Path(path)
-    manifest = read_manifest(path)
+    manifest = read_dataset_manifest(path)
     verify_file(path, manifest)
     try:
         with pa.memory_map(str(path)) as source:

@@ -1,6 +1,6 @@
 """Causal discovery on collected datasets, its scores against the ground truth, and the σ study.
 
-* :func:`discover_dataset` runs PCMCI+ or PC with the env's settings (``icwm_mj.envs.settings``)
+* :func:`discover_dataset` runs PCMCI+ or PC with the env's settings (``icwm_mj.settings``)
   on a dataset's discovery view (``icwm_mj.discovery.view``) and returns a :class:`Discovery`:
   the tigramite-style result over the view, and the world-model mask over the full model inputs
   (state + action names) x outputs (state names), derived inputs/outputs gated from their
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from icwm_mj.collect.storage import Dataset
-from icwm_mj.envs.settings import DiscoverySettings, settings_for
+from icwm_mj.settings import DiscoverySettings, check_args, settings_for
 
 from .mask import LaggedMask, lagged_mask
 from .metrics import graph_metrics
@@ -201,15 +201,15 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
 
     from icwm_mj.collect.datasets import PROFILES, CollectSpec, collect, collect_to
     from icwm_mj.envs.ground_truth import ground_truth_graph
-    from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
     from icwm_mj.experts import load_expert
 
     prof = PROFILES[profile]
-    n = n_agents if n_agents is not None else AGENT_COUNTS[env][0]
-    modes = tuple(obs_modes) if obs_modes is not None else ENVS[env].obs_modes
+    record = check_args(env, n_agents=n_agents)
+    n = n_agents if n_agents is not None else record.default_agents
+    modes = tuple(obs_modes) if obs_modes is not None else record.obs_modes
     out = Path(out) if out is not None else None
     root = Path(data_root) if data_root is not None else Path("data/discovery") / env / profile
-    s = settings if settings is not None else settings_for(env).discovery
+    s = settings if settings is not None else record.discovery
     rows: list[dict[str, Any]] = []
     # seeds outermost: an interrupted study still covers every σ and observation mode
     cells = [(o, sg, sd) for sd in seeds for o in modes for sg in sigmas]

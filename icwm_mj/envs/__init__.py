@@ -1,5 +1,8 @@
 """Simulator core: ``make`` the batched MuJoCo simulator, or wrap it for PettingZoo / torchrl / dm_env.
 
+Each env's facts (agent counts, observation modes, presets, ...) are its record in
+:mod:`icwm_mj.settings`.
+
 >>> sim = make("navigation", n_agents=2, batch=32, seed=0)
 >>> result = sim.step(actions)          # actions (32, 2, 2) in [-1, 1]
 """
@@ -10,7 +13,7 @@ import os
 from typing import TYPE_CHECKING
 
 from icwm_mj.envs.core import ActionError, PhysicsError, Sim, SimState, StepResult
-from icwm_mj.envs.registry import AGENT_COUNTS, ENVS, make, resolve_layout
+from icwm_mj.envs.registry import make, resolve_layout, sim_class
 from icwm_mj.envs.schema import MISSING, Schema, Var
 
 if TYPE_CHECKING:
@@ -42,4 +45,4 @@ def dm_env_env(env: str, *, layout: Layout | str | os.PathLike | None = None, ob
 
 
 __all__ = ["make", "pettingzoo_env", "torchrl_env", "dm_env_env", "Sim", "SimState", "StepResult", "ActionError",
-           "PhysicsError", "Schema", "Var", "MISSING", "ENVS", "AGENT_COUNTS", "resolve_layout"]
+           "PhysicsError", "Schema", "Var", "MISSING", "resolve_layout", "sim_class"]

@@ -23,6 +23,7 @@ from mujoco import batch as mjbatch
 from icwm_mj.envs.schema import MISSING, Schema, Var
 from icwm_mj.scenes.builder import Physics, build_model
 from icwm_mj.scenes.layout import Layout
+from icwm_mj.settings import check_args
 
 ACTION_TOL = 1e-6
 
@@ -73,8 +74,7 @@ class Sim:
                  nthread: int = 1):
         if layout.env != self.name:
             raise ValueError(f"layout.env {layout.env!r} does not match env {self.name!r}")
-        if obs not in self.obs_modes:
-            raise ValueError(f"obs {obs!r}: env {self.name!r} supports {self.obs_modes}")
+        check_args(self.name, obs=obs)
         if not isinstance(batch, int) or batch < 1:
             raise ValueError(f"batch must be a positive integer, got {batch!r}")
         self.layout = layout
@@ -158,6 +158,12 @@ class Sim:
 
     def _terminated(self) -> np.ndarray:
         raise NotImplementedError
+
+    def success(self, result: StepResult) -> np.ndarray:
+        """(B,) bool: the task succeeded at the step that returned ``result`` (an episode succeeds
+        if this holds at any of its steps; :mod:`icwm_mj.experts.score`). Default: the env's
+        termination."""
+        return np.asarray(result.terminated, bool)
 
     # ------------------------------------------------------------------ public API
     @property

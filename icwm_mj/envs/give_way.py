@@ -26,6 +26,7 @@ from icwm_mj.envs.core import Sim
 from icwm_mj.envs.schema import Schema, Var, planar_kinematics
 from icwm_mj.scenes.builder import Physics
 from icwm_mj.scenes.layout import draw_separated, min_separation, rect_distance, spawn_boxes
+from icwm_mj.settings import settings_for
 
 V_MAX = 0.5
 MIN_INPUT_NORM = 0.08
@@ -37,11 +38,19 @@ WINDUP = 0.5 * F_MAX * PID_INTEGRAL_T / (DT * PID_GAIN)    # 33
 GOAL_RADIUS = 0.08
 FINAL_REWARD = 0.01
 NOISE = 0.03
+BAY_DEPTH = 0.45             # y (bay side up) of the yield point inside the bay (scripted expert, shaping)
+
+
+def bay_frame(layout) -> tuple[float, float]:
+    """(x of the bay's centre, side: +1 bay above the corridor, -1 below), read from the layout's
+    bay (``rooms[1]``)."""
+    bay = layout.rooms[1]
+    return 0.5 * (bay.lo[0] + bay.hi[0]), (1.0 if bay.lo[1] > 0 else -1.0)
 
 
 class GiveWay(Sim):
     name = "give_way"
-    obs_modes = ("full", "noisy")
+    obs_modes = settings_for(name).obs_modes            # the env's record (icwm_mj.settings)
     substeps = 5
     max_steps = 500
 
@@ -145,3 +154,8 @@ class GiveWay(Sim):
 
     def _terminated(self) -> np.ndarray:
         return np.zeros(self.B, bool)
+
+    def success(self, result) -> np.ndarray:
+        """Both agents within ``GOAL_RADIUS`` of their goals at the same step (the env's final-reward
+        condition; give_way never terminates, so episodes run the full 500 steps)."""
+        return (np.linalg.norm(self.positions() - self.goals(), axis=-1) < GOAL_RADIUS).all(axis=1)

@@ -194,7 +194,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     [-0.9, 0.9]). ``expert`` defaults to the env's default expert. ``cache`` (default: on
     unless ``sampler`` or ``layout`` is given) reuses a stored result of the same arguments.
     """
-    from icwm_mj.envs.settings import settings_for
+    from icwm_mj.settings import settings_for
 
     rounds = int(np.ceil(n_states / n_worlds)) if rounds is None else int(rounds)
     thresholds = settings_for(env).discovery.threshold_actions

@@ -23,6 +23,7 @@ from icwm_mj.envs.schema import MISSING, Schema, Var, planar_kinematics
 from icwm_mj.envs.sensors import lidar, ray_directions
 from icwm_mj.scenes.builder import Physics
 from icwm_mj.scenes.layout import draw_separated, min_separation, spawn_boxes
+from icwm_mj.settings import settings_for
 
 DRAG = 0.25
 N_RAYS = 12
@@ -37,7 +38,7 @@ SPAWN_MIN_DIST = 0.25        # 2r + 0.05 between any two of agents and goals (sc
 
 class Navigation(Sim):
     name = "navigation"
-    obs_modes = ("full", "partial")
+    obs_modes = settings_for(name).obs_modes            # the env's record (icwm_mj.settings)
     substeps = 2
     max_steps = 500
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from icwm_mj.settings import MISSING as MISSING  # re-exported: the paper's missing value (tigramite missing_flag)
+
 TAGS = ("position", "velocity", "heading", "door", "goal", "lidar", "relative", "action", "reward")
-MISSING = -99.0  # the paper's missing value (tigramite missing_flag) for masked variables
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,7 @@ from icwm_mj.envs.schema import MISSING, Schema, Var
 from icwm_mj.scenes.builder import Physics
 from icwm_mj.scenes.defaults import TWO_DOOR_CELL
 from icwm_mj.scenes.layout import draw_separated, min_separation, spawn_boxes
+from icwm_mj.settings import settings_for
 
 DT = 0.1
 SUBSTEPS = 4
@@ -67,11 +68,12 @@ SUCCESS_DECAY = 0.9
 WRAP_EPS = 0.005              # portal trigger distance inside the wall contact distance
 AGENT_FEATURES = ("x", "y", "cos", "sin", "vx", "vy", "vyaw")
 DOOR_ORDER = ("red", "blue")
+STAND_OFF = 0.15              # interaction point: this far in front of a door's face (scripted expert, shaping)
 
 
 class TwoDoor(Sim):
     name = "two_door"
-    obs_modes = ("full", "partial")
+    obs_modes = settings_for(name).obs_modes            # the env's record (icwm_mj.settings)
     action_dim = 3
     action_labels = ("forward", "turn", "interact")
     substeps = SUBSTEPS
@@ -373,3 +375,7 @@ class TwoDoor(Sim):
 
     def _terminated(self) -> np.ndarray:
         return self.outcome != 0
+
+    def success(self, result) -> np.ndarray:
+        """The outcome flag: blue opened while red was open (``outcome == 1``)."""
+        return np.asarray(self.outcome == 1)

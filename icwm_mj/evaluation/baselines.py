@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from icwm_mj.data import Transitions
 from icwm_mj.evaluation.metrics import MetricInputError, delta_variance, mse
-from icwm_mj.models.data import Transitions
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.errors import DatasetError, NotFittedError
 from icwm_mj.models.targets import residual_base

@@ -12,9 +12,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
 from icwm_mj.experts.base import Expert
-from icwm_mj.experts.scripted import SCRIPTED
+from icwm_mj.settings import check_args, settings_for
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "experts"
 KINDS = ("default", "scripted", "mappo")
@@ -27,7 +26,7 @@ class ExpertNotFoundError(LookupError):
 def checkpoint_tag(env: str, n_agents: int | None = None, obs: str = "full") -> str:
     """The folder name of an env's checkpoint: ``<env>[-n<N>]-<obs>`` (``-n`` only where the env
     allows a choice of agent count)."""
-    counts = AGENT_COUNTS[env]
+    counts = settings_for(env).agent_counts
     n = counts[0] if n_agents is None else n_agents
     return f"{env}-n{n}-{obs}" if len(counts) > 1 else f"{env}-{obs}"
 
@@ -36,19 +35,16 @@ def checkpoint_dir(env: str, n_agents: int | None = None, obs: str = "full", roo
     return (ASSETS if root is None else Path(root)) / checkpoint_tag(env, n_agents, obs)
 
 
-def read_manifest(env: str, n_agents: int | None = None, obs: str = "full", root: Path | None = None) -> dict | None:
-    """The MAPPO checkpoint's manifest, or None when there is none."""
+def checkpoint_manifest(env: str, n_agents: int | None = None, obs: str = "full",
+                        root: Path | None = None) -> dict | None:
+    """The MAPPO checkpoint's manifest as stored (unverified: :meth:`MappoExpert.load` verifies it),
+    or None when there is none."""
     path = checkpoint_dir(env, n_agents, obs, root) / "manifest.json"
     return json.loads(path.read_text()) if path.exists() else None
 
 
 def _check(env: str, n_agents: int | None, obs: str, kind: str) -> None:
-    if env not in ENVS:
-        raise ValueError(f"env {env!r}: unknown (known: {', '.join(sorted(ENVS))})")
-    if n_agents is not None and n_agents not in AGENT_COUNTS[env]:
-        raise ValueError(f"n_agents={n_agents}: env {env!r} supports {AGENT_COUNTS[env]}")
-    if obs not in ENVS[env].obs_modes:
-        raise ValueError(f"obs {obs!r}: env {env!r} supports {ENVS[env].obs_modes}")
+    check_args(env, obs, n_agents)
     if kind not in KINDS:
         raise ValueError(f"kind {kind!r}: must be one of {KINDS}")
 
@@ -57,7 +53,7 @@ def default_kind(env: str, n_agents: int | None = None, obs: str = "full", root:
     """``mappo`` where a checkpoint exists whose manifest says it meets its env's quality bar
     (``meets_bar``: its held-out success rate reached the env's bar), else ``scripted``."""
     _check(env, n_agents, obs, "default")
-    manifest = read_manifest(env, n_agents, obs, root)
+    manifest = checkpoint_manifest(env, n_agents, obs, root)
     return "mappo" if manifest is not None and manifest.get("meets_bar", False) else "scripted"
 
 
@@ -69,9 +65,7 @@ def load_expert(env: str, *, n_agents: int | None = None, obs: str = "full", kin
     if kind == "default":
         kind = default_kind(env, n_agents, obs, root)
     if kind == "scripted":
-        if env not in SCRIPTED:
-            raise ExpertNotFoundError(f"no scripted expert for env {env!r}")
-        return SCRIPTED[env]()
+        return settings_for(env).scripted_class()()
     path = checkpoint_dir(env, n_agents, obs, root)
     if not (path / "manifest.json").exists():
         raise ExpertNotFoundError(f"no MAPPO checkpoint for {checkpoint_tag(env, n_agents, obs)} in {path.parent}")
@@ -80,4 +74,4 @@ def load_expert(env: str, *, n_agents: int | None = None, obs: str = "full", kin
 
 
 __all__ = ["Expert", "ExpertNotFoundError", "KINDS", "load_expert", "default_kind", "checkpoint_tag",
-           "checkpoint_dir", "read_manifest"]
+           "checkpoint_dir", "checkpoint_manifest"]

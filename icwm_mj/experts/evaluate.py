@@ -15,19 +15,19 @@ import json
 import sys
 from pathlib import Path
 
-from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
-from icwm_mj.experts import KINDS, ExpertNotFoundError, checkpoint_tag, default_kind, load_expert, read_manifest
+from icwm_mj.experts import KINDS, ExpertNotFoundError, checkpoint_manifest, checkpoint_tag, default_kind, load_expert
 from icwm_mj.experts.score import evaluate_expert
 from icwm_mj.io import atomic_write_text
+from icwm_mj.settings import SETTINGS
 
 
 def quality_table(episodes: int, seed: int) -> list[dict]:
     """One row per (env, n_agents, obs, kind) with the score over ``episodes`` seeded episodes."""
     rows = []
-    for env in ENVS:
-        counts = AGENT_COUNTS[env]
+    for env, record in SETTINGS.items():
+        counts = record.agent_counts
         for n in counts:
-            for obs in ENVS[env].obs_modes:
+            for obs in record.obs_modes:
                 n_arg = n if len(counts) > 1 else None
                 for kind in ("scripted", "mappo"):
                     try:
@@ -35,7 +35,7 @@ def quality_table(episodes: int, seed: int) -> list[dict]:
                     except ExpertNotFoundError:
                         continue
                     s = evaluate_expert(expert, env, n_agents=n_arg, obs=obs, episodes=episodes, seed=seed)
-                    man = read_manifest(env, n_arg, obs) if kind == "mappo" else None
+                    man = checkpoint_manifest(env, n_arg, obs) if kind == "mappo" else None
                     rows.append({"tag": checkpoint_tag(env, n_arg, obs), "env": env, "n_agents": n, "obs": obs,
                                  "kind": kind, "expert": expert.id, "seed": seed,
                                  "default": default_kind(env, n_arg, obs) == kind,

@@ -6,7 +6,7 @@ Critic: centralised, ``MultiAgentMLP`` (centralized=True) over all agents' obser
 
 Action heads (:class:`ActionHead`): every action dimension is continuous (a TanhNormal on
 [-1, 1], the loc and scale from torchrl's ``NormalParamExtractor``) except the env's binary
-dimensions (``BINARY_ACTIONS``: two_door's ``interact``), which are a Bernoulli whose outcome
+dimensions (``EnvSettings.binary_actions``: two_door's ``interact``), which are a Bernoulli whose outcome
 b in {0, 1} is sent to the env as ``2 b - 1`` in {-1, +1}. The env's action space stays the box
 [-1, 1]^d (the sigma-mixture's uniform random action is unchanged: a uniform interact is > 0,
 i.e. a toggle, half of the time); the head only restricts what the policy emits to the two values
@@ -39,53 +39,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
 from icwm_mj.envs.core import Sim
-from icwm_mj.io import ManifestError, read_manifest, verify_data
-
-
-class CheckpointError(ValueError):
-    """A checkpoint folder is missing a file, or its policy does not match its manifest."""
-
-
-@dataclass(frozen=True)
-class MappoConfig:
-    """Networks and PPO constants. Paper-table fields first; rollout/optimisation sizes (not in
-    the table) after."""
-
-    actor_cells: int = 64
-    actor_depth: int = 2
-    critic_cells: int = 64
-    critic_depth: int = 2
-    lr: float = 5e-4
-    max_grad_norm: float = 1.0
-    value_coeff: float = 0.5
-    clip_epsilon: float = 0.2
-    gamma: float = 0.99
-    lmbda: float = 0.9
-    entropy_coeff: float = 0.01
-    worlds: int = 64              # batched worlds per rollout
-    rollout_steps: int = 100      # steps per world per iteration (frames_per_batch = worlds x steps)
-    epochs: int = 8
-    minibatch: int = 800
-    eval_every: int = 10          # iterations between deterministic evaluations (checkpoint selection)
-    eval_episodes: int = 32
-    shaping: str = "default"      # training reward shaping (icwm_mj.experts.train.SHAPING)
-    bc_rounds: int = 0            # behaviour-cloning warm start from the scripted expert (DAgger rounds; 0: none)
-    bc_steps: int = 500           # steps per world per BC round
-    bc_epochs: int = 20           # passes over the aggregated BC data after each round
-    critic_warmup: int = 0        # PPO iterations that train only the critic (after a BC warm start)
-    normalize_advantage: bool = False   # per-minibatch advantage standardisation (as the MAPPO reference code)
-
-
-PAPER: dict[str, MappoConfig] = {
-    "navigation": MappoConfig(),
-    "give_way": MappoConfig(actor_cells=16, critic_cells=16),
-    "two_door": MappoConfig(actor_depth=3, critic_depth=3, max_grad_norm=0.5, gamma=0.9, lmbda=0.8,
-                            entropy_coeff=0.001),
-}
-
-
-# action dimensions that the policy emits as a Bernoulli in {-1, +1} (the rest are TanhNormal)
-BINARY_ACTIONS: dict[str, tuple[int, ...]] = {"two_door": (2,)}
+from icwm_mj.io import CheckpointError, ManifestError, read_manifest, verify_data
+from icwm_mj.settings import MappoConfig
 
 
 @dataclass(frozen=True)
@@ -93,7 +48,7 @@ class Dims:
     n_agents: int
     obs_dim: int
     action_dim: int
-    binary: tuple[int, ...] = ()      # Bernoulli action dimensions (BINARY_ACTIONS)
+    binary: tuple[int, ...] = ()      # Bernoulli action dimensions (EnvSettings.binary_actions)
 
     def __post_init__(self):
         object.__setattr__(self, "binary", tuple(int(i) for i in self.binary))

@@ -1,6 +1,7 @@
-"""Task success, defined once per env, and the seeded evaluation of an expert over K episodes.
+"""The seeded evaluation of an expert over K episodes, scored by each env's task success.
 
-Success (an episode succeeds if the condition holds at any step before it ends):
+Success (an episode succeeds if the env's :meth:`~icwm_mj.envs.core.Sim.success` holds at any step
+before it ends; each env defines it in its own module):
 - navigation: the env's termination, every agent within 0.1 (its radius) of its own goal at the
   same step, before the 500-step truncation.
 - give_way: both agents within 0.08 of their goals at the same step (the env's +0.01 condition;
@@ -13,31 +14,14 @@ number of steps until termination or truncation.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from icwm_mj.envs import make
-from icwm_mj.envs.core import Sim, StepResult
-from icwm_mj.envs.give_way import GOAL_RADIUS as GW_GOAL_RADIUS
+from icwm_mj.envs.core import Sim
 from icwm_mj.experts.base import Expert
-
-
-def _navigation(sim: Sim, r: StepResult) -> np.ndarray:
-    return np.asarray(r.terminated, bool)
-
-
-def _give_way(sim: Sim, r: StepResult) -> np.ndarray:
-    return (np.linalg.norm(sim.positions() - sim.goals(), axis=-1) < GW_GOAL_RADIUS).all(axis=1)
-
-
-def _two_door(sim: Sim, r: StepResult) -> np.ndarray:
-    return np.asarray(sim.outcome == 1)
-
-
-SUCCESS: dict[str, Callable[[Sim, StepResult], np.ndarray]] = {
-    "navigation": _navigation, "give_way": _give_way, "two_door": _two_door}
+from icwm_mj.settings import check_args
 
 
 @dataclass(frozen=True)
@@ -75,9 +59,8 @@ class Score:
 def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, obs: str = "full",
                     episodes: int = 100, seed: int = 0, batch: int = 100) -> Score:
     """Run ``episodes`` fresh episodes of ``expert`` (``batch`` worlds at a time, world k of chunk c
-    seeded by ``seed`` + c) and score them with :data:`SUCCESS`."""
-    if env not in SUCCESS:
-        raise ValueError(f"env {env!r}: no success definition (known: {', '.join(sorted(SUCCESS))})")
+    seeded by ``seed`` + c) and score them with the env's ``Sim.success``."""
+    check_args(env)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     parts: list[tuple[np.ndarray, ...]] = []
@@ -86,15 +69,14 @@ def evaluate_expert(expert: Expert, env: str, *, n_agents: int | None = None, ob
     while done_eps < episodes:
         B = min(batch, episodes - done_eps)
         sim = make(env, n_agents=n_agents, obs=obs, batch=B, seed=seed + chunk)
-        parts.append(_rollout(expert, sim, SUCCESS[env]))
+        parts.append(_rollout(expert, sim))
         done_eps += B
         chunk += 1
     s, r, n, f = (np.concatenate(x) for x in zip(*parts))
     return Score(success=s, returns=r, lengths=n, first=f)
 
 
-def _rollout(expert: Expert, sim: Sim, success: Callable[[Sim, StepResult], np.ndarray]
-             ) -> tuple[np.ndarray, ...]:
+def _rollout(expert: Expert, sim: Sim) -> tuple[np.ndarray, ...]:
     B = sim.B
     obs = sim.observations(sim.state())
     alive = np.ones(B, bool)
@@ -106,7 +88,7 @@ def _rollout(expert: Expert, sim: Sim, success: Callable[[Sim, StepResult], np.n
         r = sim.step(expert.act(obs, sim))
         ret += np.where(alive, r.reward.mean(axis=1), 0.0)
         length += alive
-        hit = alive & success(sim, r)
+        hit = alive & sim.success(r)
         first = np.where(hit & ~ok, length, first)
         ok |= hit
         alive &= ~(r.terminated | r.truncated)

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from icwm_mj.envs.core import Sim
+from icwm_mj.envs.give_way import BAY_DEPTH, bay_frame
 from icwm_mj.envs.give_way import V_MAX as GW_V_MAX
 from icwm_mj.envs.navigation import DRAG
+from icwm_mj.envs.two_door import STAND_OFF
 
 NAV_SUBSTEP_GAIN = 0.1     # velocity change per unit force per control step (2 substeps x 0.05 s, mass 1)
 NAV_MAX_SPEED = 0.4        # terminal speed under |u| = 1: v = (1 - DRAG) v + 0.1 u  ->  v = 0.4 u
@@ -98,7 +100,7 @@ class GiveWayScripted:
     """
 
     gain: float = 4.0
-    bay_y: float = 0.45
+    bay_y: float = BAY_DEPTH
     clear_y: float = 0.34
     wait_x: float = 0.45
     pass_x: float = 0.40
@@ -112,8 +114,7 @@ class GiveWayScripted:
     def act(self, obs: np.ndarray, sim: Sim) -> np.ndarray:
         """Actions (B, 2, 2) = desired velocity / 0.5 from the true positions of ``sim``."""
         pos, goal = sim.positions(), sim.goals()
-        side = 1.0 if sim.layout.rooms[1].lo[1] > 0 else -1.0     # bay above (+1) or below (-1)
-        bay_x = 0.5 * (sim.layout.rooms[1].lo[0] + sim.layout.rooms[1].hi[0])
+        bay_x, side = bay_frame(sim.layout)                     # bay above (+1) or below (-1)
         x0, x1, y1 = pos[:, 0, 0], pos[:, 1, 0], side * pos[:, 1, 1]
         heading0 = np.sign(goal[:, 0, 0] - x0)               # +1: agent 0 drives east
         in_bay = y1 > self.clear_y
@@ -150,7 +151,7 @@ class TwoDoorScripted:
         avoid_radius: centre distance below which the agents steer apart (m).
     """
 
-    stand_off: float = 0.15
+    stand_off: float = STAND_OFF
     arrive: float = 0.03
     face_tol: float = 0.2
     avoid_radius: float = 0.35
@@ -221,7 +222,3 @@ class TwoDoorScripted:
         interact = np.full((B, 2), -1.0)
         interact[:, 0] = np.where(at_door & speed_ok, 1.0, -1.0)
         return np.stack([forward, turn, interact], axis=-1)
-
-
-SCRIPTED: dict[str, type] = {"navigation": NavigationScripted, "give_way": GiveWayScripted,
-                             "two_door": TwoDoorScripted}

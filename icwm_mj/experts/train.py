@@ -2,7 +2,9 @@
 with a CSV log and a PNG curve.
 
 ``python -m icwm_mj.experts.train --env ENV [--agents N] [--obs MODE] [--frames F] [--out DIR] [--seed S]
-[--bc-rounds K] [--critic-warmup I] ...``
+[--bc-rounds K] [--critic-warmup I] ...``: the flags are the fields of :class:`TrainArgs` and of
+:class:`~icwm_mj.settings.MappoConfig` (tyro; ``--help`` lists them), the MAPPO ones defaulting to
+the env's preset.
 
 The loop (:class:`Learner`) drives :class:`~icwm_mj.envs.core.Sim` directly: per step one numpy
 ``Sim.step`` for all B worlds, one actor forward (torchrl ``MultiAgentMLP``) and the sample
@@ -18,7 +20,7 @@ grad-norm clip). Episodes carry over between iterations; a world that ends is re
 Every ``eval_every`` iterations pi_exp is scored on ``eval_episodes`` seeded episodes (selection
 seeds); the best policy so far (success rate, then mean return) is kept as ``policy.pt``. At the
 end the kept policy is scored on 100 held-out seeded episodes, and the manifest records that
-score and whether it meets the env's quality bar (``BARS``: held-out success rate).
+score and whether it meets the env's quality bar (``EnvSettings.bar``: held-out success rate).
 
 Warm start (``--bc-rounds K``, optional): behaviour cloning from the scripted expert, DAgger style.
 Round 0 rolls the scripted expert out, rounds 1..K-1 the current actor's pi_exp, each with a
@@ -30,23 +32,14 @@ Bernoulli log-loss, and the scale from the remaining spread).
 starts from a value function of the cloned policy. Frames spent in BC count in ``frames``
 (and separately in ``bc_frames``).
 
-Files in ``--out`` (default ``assets/experts/<tag>``): ``policy.pt``, ``manifest.json``,
+Files in ``--out`` (default ``assets/experts/<tag>``): ``config.json`` (the resolved run config,
+written before training starts), ``policy.pt``, ``manifest.json``,
 ``train_state.pt`` (actor, critic, optimiser, counters, log; resuming continues from it up to
 ``--frames`` in total), ``log.csv``, ``reward.png``. All are written atomically.
 
-Rewards: the env's own reward is what is logged and evaluated. Training adds potential-based
-shaping ``F = g * phi(s') - phi(s)`` (to every agent) where ``MappoConfig.shaping`` names one of
-``SHAPING`` (default: the env's entry in ``DEFAULT_SHAPING``):
-
-- ``doors`` (two_door, whose own reward is sparse): ``phi = red_open + 1 - d / 3``, ``d`` the
-  distance of the nearer agent to the interaction point of the next door (red while red is
-  closed, then blue), phi in [0, 2], ``g = gamma``. phi of a terminal state is not zeroed (the
-  shaped return then favours ending in high-potential states, i.e. success).
-- ``bay`` (give_way): ``phi = d1 - D1`` with ``d1`` agent 1's straight distance to its goal and
-  ``D1`` its distance via the bay (``|p1 - bay| + |bay - g1|``) until agent 0 has passed the bay,
-  ``d1`` afterwards (so phi = 0 then); ``g = 1``, the same undiscounted difference form as the
-  env's own goal-distance reward, which it turns into progress along the yield route.
-- ``none``: navigation (its reward is already a dense goal-distance difference).
+Rewards: the env's own reward is what is logged and evaluated. Training adds the potential-based
+shaping ``SHAPING[MappoConfig.shaping]`` of :mod:`icwm_mj.envs.shaping` (default: the env's
+``EnvSettings.shaping``). The curve ``reward.png`` is drawn by :func:`icwm_mj.viz.training.plot_training`.
 """
 
 from __future__ import annotations
@@ -54,24 +47,26 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import shlex
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
+import tyro
 from torch import nn
 
+from icwm_mj.cli import parse, usage_error
 from icwm_mj.envs import make
+from icwm_mj.envs.shaping import SHAPING
 from icwm_mj.experts import checkpoint_dir, checkpoint_tag
 from icwm_mj.experts.mappo import (
-    BINARY_ACTIONS,
-    PAPER,
     ActionHead,
     Dims,
-    MappoConfig,
     MappoExpert,
     StackedMLP,
     actor_mlp,
@@ -81,8 +76,9 @@ from icwm_mj.experts.mappo import (
 )
 from icwm_mj.experts.score import evaluate_expert
 from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write_manifest
+from icwm_mj.settings import MappoConfig, check_args, settings_for
+from icwm_mj.viz.training import plot_training
 
-BARS: dict[str, float] = {"navigation": 0.95, "give_way": 0.90, "two_door": 0.90}
 SELECT_SEED = 10_000       # seeds of the periodic selection evaluations
 FINAL_SEED = 1_000_000     # seeds of the held-out 100-episode evaluation in the manifest
 FINAL_EPISODES = 100
@@ -90,35 +86,6 @@ BC_RANDOM = 0.3            # share of (world, step) pairs with a uniform random 
 BC_CLIP = 0.995            # scripted actions are clipped to +-BC_CLIP before atanh (TanhNormal support)
 CSV_FIELDS = ("iteration", "phase", "frames", "seconds", "train_return", "train_episodes", "loss_objective",
               "loss_critic", "loss_entropy", "eval_success", "eval_return", "eval_length")
-
-
-def _give_way_potential(sim) -> np.ndarray:
-    """(B,) phi = d1 - D1 (see the module docstring)."""
-    bay_room = sim.layout.rooms[1]
-    side = 1.0 if bay_room.lo[1] > 0 else -1.0
-    bay = np.array([0.5 * (bay_room.lo[0] + bay_room.hi[0]), side * 0.45])
-    pos, goal = sim.positions(), sim.goals()
-    heading0 = np.sign(goal[:, 0, 0] - sim.layout.spawn[0].lo[0])
-    passed = heading0 * (pos[:, 0, 0] - bay[0]) > 0.4
-    d1 = np.linalg.norm(pos[:, 1] - goal[:, 1], axis=-1)
-    via = np.linalg.norm(pos[:, 1] - bay, axis=-1) + np.linalg.norm(bay - goal[:, 1], axis=-1)
-    return np.where(passed, 0.0, d1 - via)
-
-
-def _two_door_potential(sim) -> np.ndarray:
-    """(B,) phi = red_open + 1 - d / 3 (see the module docstring)."""
-    red_open = sim.door_open[:, 0].astype(float)
-    fronts = []
-    for door in sim.doors:
-        lo, hi = np.asarray(door.lo), np.asarray(door.hi)
-        fronts.append(np.array([lo[0] - 0.15, 0.5 * (lo[1] + hi[1])]))
-    target = np.where(red_open[:, None] > 0, fronts[1], fronts[0])                    # (B, 2)
-    d = np.linalg.norm(sim.positions() - target[:, None, :], axis=-1).min(axis=1)
-    return red_open + 1.0 - np.minimum(d, 3.0) / 3.0
-
-
-SHAPING = {"doors": (_two_door_potential, True), "bay": (_give_way_potential, False)}   # name: (phi, discounted)
-DEFAULT_SHAPING = {"navigation": "none", "give_way": "bay", "two_door": "doors"}
 
 
 class ShapedWorlds:
@@ -349,30 +316,6 @@ class Learner:
         return last
 
 
-def _plot(rows: list[dict], path: Path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    f = [r["frames"] for r in rows if r["train_return"] != ""]
-    ax[0].plot(f, [r["train_return"] for r in rows if r["train_return"] != ""], label="train (stochastic)")
-    ev = [r for r in rows if r["eval_return"] != ""]
-    ax[0].plot([r["frames"] for r in ev], [r["eval_return"] for r in ev], "o-", label="eval (pi_exp)")
-    ax[0].set(xlabel="frames", ylabel="episode return (mean over agents)", title=title)
-    ax[0].legend()
-    ax[1].plot([r["frames"] for r in ev], [r["eval_success"] for r in ev], "o-")
-    bc = [r["frames"] for r in rows if r.get("phase") == "bc"]
-    if bc:
-        for a in ax:
-            a.axvspan(0, max(bc), color="0.9", zorder=0, label="BC warm start")
-    ax[1].set(xlabel="frames", ylabel="eval success rate", ylim=(-0.02, 1.02), title="success (pi_exp)")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def _write_csv(rows: list[dict], path: Path) -> None:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, extrasaction="ignore")
@@ -382,7 +325,7 @@ def _write_csv(rows: list[dict], path: Path) -> None:
 
 
 def env_dims(env: str, sim) -> Dims:
-    return Dims(sim.n_agents, sim.obs_dim, sim.action_dim, BINARY_ACTIONS.get(env, ()))
+    return Dims(sim.n_agents, sim.obs_dim, sim.action_dim, settings_for(env).binary_actions)
 
 
 def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: int = 2_000_000,
@@ -390,9 +333,8 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
           final_episodes: int = FINAL_EPISODES, command: str = "", progress: bool = True) -> dict:
     """Train (or resume) MAPPO until ``frames`` frames in total; returns the manifest it wrote."""
     torch.set_num_threads(1)
-    if env not in PAPER:
-        raise ValueError(f"env {env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
-    cfg = cfg or PAPER[env]
+    record = check_args(env)
+    cfg = cfg or record.mappo
     tag = checkpoint_tag(env, n_agents, obs)
     out = Path(out) if out is not None else checkpoint_dir(env, n_agents, obs)
     out.mkdir(parents=True, exist_ok=True)
@@ -402,11 +344,14 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         if resume["env"] != [env, n_agents, obs]:
             raise ValueError(f"{state_path}: was trained for {resume['env']}, not {[env, n_agents, obs]}")
         cfg = MappoConfig(**resume["config"])
+    atomic_write_text(out / "config.json", json.dumps(
+        {"env": env, "n_agents": n_agents, "obs": obs, "frames": frames, "seed": seed,
+         "final_episodes": final_episodes, "resumed": resume is not None, "mappo": asdict(cfg)}, indent=1) + "\n")
     iteration = 0 if resume is None else resume["iteration"]
     done_frames = 0 if resume is None else resume["frames"]
     bc_frames = 0 if resume is None else resume.get("bc_frames", 0)
     torch.manual_seed(seed + iteration)
-    shaping = DEFAULT_SHAPING[env] if cfg.shaping == "default" else cfg.shaping
+    shaping = record.shaping if cfg.shaping == "default" else cfg.shaping
     sim = make(env, n_agents=n_agents, obs=obs, batch=cfg.worlds, seed=seed + 7919 * iteration + 13 * done_frames)
     worlds = ShapedWorlds(sim, shaping, cfg.gamma)
     dims = env_dims(env, sim)
@@ -443,7 +388,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         torch.save(blob, buf)
         atomic_write_bytes(state_path, buf.getvalue())
         _write_csv(rows, out / "log.csv")
-        _plot(rows, out / "reward.png", tag)
+        plot_training(rows, out / "reward.png", tag)
 
     def evaluate(row: dict) -> None:
         nonlocal best
@@ -457,8 +402,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
             atomic_write_bytes(out / "policy.pt", policy_bytes(cfg, dims, lrn.actor))
 
     if resume is None and cfg.bc_rounds > 0:
-        from icwm_mj.experts.scripted import SCRIPTED
-        expert, data = SCRIPTED[env](), []
+        expert, data = record.scripted_class()(), []
         for k in range(cfg.bc_rounds):
             n = lrn.bc_round(expert, data, use_actor=k > 0, steps=cfg.bc_steps)
             done_frames += n
@@ -510,57 +454,64 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     score = evaluate_expert(MappoExpert.load(out), env, n_agents=n_agents, obs=obs, episodes=final_episodes,
                             seed=FINAL_SEED)
     manifest["evaluation"] = {**score.to_dict(), "seed": FINAL_SEED, "success": "see icwm_mj.experts.score"}
-    manifest["bar"] = BARS[env]
-    manifest["meets_bar"] = bool(final_episodes >= FINAL_EPISODES and score.success_rate >= BARS[env])
+    manifest["bar"] = record.bar
+    manifest["meets_bar"] = bool(final_episodes >= FINAL_EPISODES and score.success_rate >= record.bar)
     write_manifest(out / "manifest.json", manifest)
     return manifest
 
 
+@dataclass(frozen=True)
+class TrainArgs:
+    """Train (or resume) a MAPPO expert; the MAPPO flags default to the env's preset
+    (``EnvSettings.mappo``)."""
+
+    env: str
+    """env name"""
+    agents: int | None = None
+    """agent count (None: the env's default)"""
+    obs: str = "full"
+    """observation mode"""
+    frames: int = 2_000_000
+    """training frames in total (a resumed run continues up to this many)"""
+    out: Path | None = None
+    """run folder (None: assets/experts/<tag>)"""
+    seed: int = 0
+    """base seed"""
+    final_episodes: int = FINAL_EPISODES
+    """held-out episodes of the final evaluation (the quality bar needs 100)"""
+    progress: bool = True
+    """print progress lines"""
+    mappo: Annotated[MappoConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=MappoConfig)
+    """networks and PPO constants (flags without a prefix: --worlds, --lr, --bc-rounds, ...)"""
+
+
+PROG = "python -m icwm_mj.experts.train"
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m icwm_mj.experts.train", description=__doc__.splitlines()[0])
-    p.add_argument("--env", required=True)
-    p.add_argument("--agents", type=int, default=None)
-    p.add_argument("--obs", default="full")
-    p.add_argument("--frames", type=int, default=2_000_000)
-    p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--worlds", type=int, default=None, help="batched worlds per rollout (default: config)")
-    p.add_argument("--rollout-steps", type=int, default=None)
-    p.add_argument("--epochs", type=int, default=None)
-    p.add_argument("--minibatch", type=int, default=None)
-    p.add_argument("--eval-every", type=int, default=None)
-    p.add_argument("--eval-episodes", type=int, default=None)
-    p.add_argument("--final-episodes", type=int, default=FINAL_EPISODES)
-    p.add_argument("--shaping", default=None, help="training shaping: default (the env's), none, doors, bay")
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--bc-rounds", type=int, default=None, help="BC warm-start rounds from the scripted expert")
-    p.add_argument("--bc-steps", type=int, default=None)
-    p.add_argument("--bc-epochs", type=int, default=None)
-    p.add_argument("--critic-warmup", type=int, default=None, help="PPO iterations that train only the critic")
-    p.add_argument("--normalize-advantage", action="store_true", default=None,
-                   help="standardise advantages per minibatch (MAPPO reference code; torchrl's default is off)")
-    p.add_argument("--no-progress", action="store_true")
-    a = p.parse_args(argv)
-    if a.env not in PAPER:
-        p.error(f"env {a.env!r}: no MAPPO configuration (known: {', '.join(sorted(PAPER))})")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)       # the env picks the preset the flags default to
+    pre.add_argument("--env")
+    env = pre.parse_known_args(argv)[0].env
+    default = None
+    if env is not None:
+        try:
+            default = TrainArgs(env=env, mappo=check_args(env).mappo)
+        except ValueError as e:
+            usage_error(PROG, str(e))
+    a = parse(TrainArgs, argv, prog=PROG, description=__doc__.splitlines()[0], default=default)
+    cfg = a.mappo
     if a.frames <= 0:
-        p.error(f"--frames must be positive, got {a.frames}")
-    over = {k: v for k, v in dict(worlds=a.worlds, rollout_steps=a.rollout_steps, epochs=a.epochs,
-                                  minibatch=a.minibatch, eval_every=a.eval_every, lr=a.lr,
-                                  eval_episodes=a.eval_episodes, shaping=a.shaping, bc_rounds=a.bc_rounds,
-                                  bc_steps=a.bc_steps, bc_epochs=a.bc_epochs,
-                                  critic_warmup=a.critic_warmup,
-                                  normalize_advantage=a.normalize_advantage).items() if v is not None}
-    cfg = replace(PAPER[a.env], **over)
+        usage_error(PROG, f"--frames must be positive, got {a.frames}")
     if cfg.worlds * cfg.rollout_steps % cfg.minibatch:
-        p.error(f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = {cfg.worlds * cfg.rollout_steps}")
-    command = "python -m icwm_mj.experts.train " + " ".join(
-        shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
+        usage_error(PROG, f"--minibatch {cfg.minibatch} must divide worlds x rollout_steps = "
+                          f"{cfg.worlds * cfg.rollout_steps}")
+    command = f"{PROG} " + " ".join(shlex.quote(x) for x in argv)
     try:
         m = train(a.env, n_agents=a.agents, obs=a.obs, frames=a.frames, out=a.out, seed=a.seed, cfg=cfg,
-                  final_episodes=a.final_episodes, command=command, progress=not a.no_progress)
+                  final_episodes=a.final_episodes, command=command, progress=a.progress)
     except ValueError as e:
-        p.error(str(e))
+        usage_error(PROG, str(e))
     ev = m["evaluation"]
     print(f"{m['tag']}: {m['frames']} frames, success rate: {ev['success_rate']:.3f}, "
           f"mean return: {ev['mean_return']:.4f}, mean episode length: {ev['mean_length']:.1f}, "

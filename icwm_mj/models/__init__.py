@@ -8,9 +8,9 @@ Quick use::
     model.save("runs/icwm"); same = load_model("runs/icwm")
 """
 
+from icwm_mj.data import Transitions
 from icwm_mj.models.base import ModelConfig, WorldModel, capacity_matched_width, load_model, mlp_params
 from icwm_mj.models.cvae import CVAE
-from icwm_mj.models.data import Transitions
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
 from icwm_mj.models.flow import FlowConfig, SpineCloud, UncertaintySummary, cloud_widths, summarize_uncertainty

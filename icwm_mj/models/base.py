@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from icwm_mj.data import Transitions
 from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
-from icwm_mj.models.data import Transitions
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-
-class DatasetError(ValueError):
-    """A transition dataset has the wrong shape, dtype or episode layout."""
+from icwm_mj.data import DatasetError as DatasetError  # the data contract's error (icwm_mj.data)
+from icwm_mj.io import CheckpointError as CheckpointError  # every checkpoint's error (icwm_mj.io)
 
 
 class MaskError(ValueError):
@@ -13,10 +12,6 @@ class MaskError(ValueError):
 
 class ConfigError(ValueError):
     """A model or training configuration field is out of range."""
-
-
-class CheckpointError(ValueError):
-    """A checkpoint directory is missing, corrupt, or does not match its manifest."""
 
 
 class NotFittedError(RuntimeError):

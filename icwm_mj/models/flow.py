@@ -27,9 +27,9 @@ import numpy as np
 import torch
 import zuko
 
+from icwm_mj.data import Transitions
 from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, load_model
-from icwm_mj.models.data import Transitions
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, NotFittedError
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 

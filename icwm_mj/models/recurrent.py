@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from icwm_mj.data import Transitions
 from icwm_mj.models.base import WorldModel
-from icwm_mj.models.data import Transitions
 from icwm_mj.models.ensemble import GroupedLSTMCell, GroupedMLP, from_groups, to_groups
 from icwm_mj.models.errors import DatasetError
 from icwm_mj.models.gates import apply_gate, output_groups

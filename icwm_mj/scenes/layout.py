@@ -26,12 +26,13 @@ import tomli_w
 from scipy import ndimage
 
 from icwm_mj.io import atomic_write_text
+from icwm_mj.settings import SETTINGS, settings_for
 
 TRANSITIONS = ("bounded", "wrap")
 DOOR_COLORS = ("red", "blue")
 
-# The spec language's limits (README "Layout specs"); ``icwm_mj.envs.make`` uses the same ones.
-ENV_AGENTS: dict[str, tuple[int, int]] = {"navigation": (2, 16), "give_way": (2, 2), "two_door": (2, 2)}
+# The spec language's limits (README "Layout specs"); each env's agent range and the fields it uses
+# are its record's ``SceneRules`` (icwm_mj.settings), which ``icwm_mj.envs.make`` checks too.
 MAX_COORD = 1000.0           # |x|, |y| of every corner and goal (m)
 MIN_RADIUS, MAX_RADIUS = 1e-3, 10.0
 MAX_WALLS, MAX_DOORS, MAX_ROOMS = 256, 8, 64
@@ -521,7 +522,7 @@ def _inside(outer: Rect, inner: Any, eps: float = 1e-9) -> bool:
 
 def validate(layout: Layout) -> None:
     """Prove what the env will do with ``layout``, or raise :class:`LayoutError` naming the
-    first bad field. Checks, in order: names and types, number ranges (``ENV_AGENTS``,
+    first bad field. Checks, in order: names and types, number ranges (``SceneRules.agent_range``,
     ``MAX_COORD``, radius, counts), which fields the env uses, rectangles inside ``bounds``, walls
     not overlapping, the free-space grid's size (before allocating it), every spawn region and the
     goal region wholly clear of walls (and doors) by the agent radius, fixed goals clear of walls,
@@ -529,13 +530,14 @@ def validate(layout: Layout) -> None:
     the env's bounded sampler), and each agent's goal reachable from its spawn region (flood fill
     over segments that keep the radius from every wall)."""
     # --- names, types and ranges (cheap checks first: nothing below allocates by the spec)
-    if not isinstance(layout.env, str) or layout.env not in ENV_AGENTS:
-        raise LayoutError("env", f"must be one of {tuple(ENV_AGENTS)}, got {layout.env!r}")
+    if not isinstance(layout.env, str) or layout.env not in SETTINGS:
+        raise LayoutError("env", f"must be one of {tuple(SETTINGS)}, got {layout.env!r}")
+    rules = settings_for(layout.env).scene
     if not isinstance(layout.name, str) or not NAME_RE.fullmatch(layout.name):
         raise LayoutError("name", f"must be 1-80 characters of letters, digits and _ . + - starting with a "
                           f"letter or digit (it becomes part of file names), got {layout.name!r}")
     n = layout.n_agents
-    lo_n, hi_n = ENV_AGENTS[layout.env]
+    lo_n, hi_n = rules.agent_range
     if isinstance(n, bool) or not isinstance(n, int):
         raise LayoutError("n_agents", f"expected an integer, got {n!r}")
     if not lo_n <= n <= hi_n:
@@ -597,24 +599,28 @@ def validate(layout: Layout) -> None:
         if not isinstance(d.initially_open, bool):
             raise LayoutError(f"doors[{i}].initially_open", f"expected true or false, got {d.initially_open!r}")
     # --- which fields the env uses: a field it would ignore is refused, not dropped silently
-    if layout.env == "two_door":
-        colors = sorted(d.color for d in layout.doors)
-        if colors != sorted(DOOR_COLORS):
-            raise LayoutError("doors", f"two_door needs exactly one red and one blue door, got {colors}")
+    colors = sorted(d.color for d in layout.doors)
+    if rules.door_colors and colors != sorted(rules.door_colors):
+        need = " and ".join(f"one {c}" for c in rules.door_colors)
+        raise LayoutError("doors", f"{layout.env} needs exactly {need} door, got {colors}")
+    if not rules.door_colors and layout.doors:
+        who = " / ".join(e for e, s in SETTINGS.items() if s.scene.door_colors)
+        raise LayoutError("doors", f"env {layout.env!r} has no doors (only {who} opens them)")
+    if layout.transition not in rules.transitions:
+        who = " / ".join(e for e, s in SETTINGS.items() if layout.transition in s.scene.transitions)
+        raise LayoutError("transition", f"env {layout.env!r} only implements "
+                          f"{', '.join(map(repr, rules.transitions))} ({layout.transition} is {who}'s)")
+    if rules.goals == "none":
         if layout.goals or layout.goal_region is not None:
-            raise LayoutError("goals" if layout.goals else "goal_region", "two_door has no goals (the task is "
-                              "opening the doors in order): leave goals and goal_region out")
+            raise LayoutError("goals" if layout.goals else "goal_region", f"{layout.env} has no goals (the task is "
+                              f"{rules.task}): leave goals and goal_region out")
     else:
-        if layout.doors:
-            raise LayoutError("doors", f"env {layout.env!r} has no doors (only two_door opens them)")
-        if layout.transition != "bounded":
-            raise LayoutError("transition", f"env {layout.env!r} only implements 'bounded' (wrap is two_door's)")
         if layout.goals and layout.goal_region is not None:
             raise LayoutError("goal_region", "give fixed goals or a goal_region, not both")
         if not layout.goals and layout.goal_region is None:
             raise LayoutError("goals", "give fixed goals or a goal_region")
-        if layout.env == "give_way" and not layout.goals:
-            raise LayoutError("goal_region", "give_way uses fixed goals (one per agent), not a goal_region")
+        if rules.goals == "fixed" and not layout.goals:
+            raise LayoutError("goal_region", f"{layout.env} uses fixed goals (one per agent), not a goal_region")
     if layout.transition == "wrap" and not layout.rooms:
         raise LayoutError("rooms", "transition 'wrap' needs at least one room")
     if not layout.spawn:
@@ -673,7 +679,7 @@ def validate(layout: Layout) -> None:
     for _i, s in enumerate(spawn_of):
         if not comps(s):
             raise LayoutError(f"spawn[{layout.spawn.index(s)}]", "no free cell of the grid reachable from this region")
-    if layout.env == "two_door":
+    if rules.goals == "none":
         return
     for i in range(n):
         target, where = ((_Box(layout.goals[i], layout.goals[i]), f"goals[{i}]") if layout.goals
@@ -684,5 +690,5 @@ def validate(layout: Layout) -> None:
                               f"radius {r})")
 
 
-__all__ = ["Layout", "LayoutError", "Rect", "Wall", "Door", "validate", "TRANSITIONS", "ENV_AGENTS",
+__all__ = ["Layout", "LayoutError", "Rect", "Wall", "Door", "validate", "TRANSITIONS",
            "min_separation", "spawn_boxes", "draw_separated", "capacity_shortfall", "rect_distance"]

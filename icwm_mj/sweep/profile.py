@@ -99,16 +99,21 @@ class SweepProfile:
     eval_sets: tuple[str, ...] = ("adversarial", "biased_optimal", "random")
 
     def __post_init__(self) -> None:
-        from icwm_mj.envs.registry import AGENT_COUNTS, ENVS
+        from icwm_mj.settings import check_args
 
-        if self.env not in ENVS:
-            raise ProfileError(f"env: unknown env {self.env!r} (known: {sorted(ENVS)})")
-        bad = [o for o in self.obs if o not in ENVS[self.env].obs_modes]
-        if bad or not self.obs:
-            raise ProfileError(f"obs: {bad or 'empty'}; env {self.env!r} supports {ENVS[self.env].obs_modes}")
-        bad = [a for a in self.agents if a not in AGENT_COUNTS[self.env]]
-        if bad or not self.agents:
-            raise ProfileError(f"agents: {bad or 'empty'}; env {self.env!r} supports {AGENT_COUNTS[self.env]}")
+        try:
+            check_args(self.env)
+        except ValueError as e:
+            raise ProfileError(f"env: {e}") from None
+        for name, kw in (("obs", "obs"), ("agents", "n_agents")):
+            values = getattr(self, name)
+            if not values:
+                raise ProfileError(f"{name}: empty")
+            for v in values:
+                try:
+                    check_args(self.env, **{kw: v})
+                except ValueError as e:
+                    raise ProfileError(f"{name}: {e}") from None
         if not self.sigmas or any(not 0 <= s <= 1 for s in self.sigmas):
             raise ProfileError(f"sigmas: need values in [0, 1], got {self.sigmas}")
         for name in ("models", "sigma0_models"):

@@ -106,8 +106,8 @@ def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
 
 
 def discovery_settings(env: str, overrides: dict[str, Any]):
-    """The env's :class:`icwm_mj.envs.settings.DiscoverySettings` with the profile's overrides."""
-    from icwm_mj.envs.settings import settings_for
+    """The env's :class:`icwm_mj.settings.DiscoverySettings` with the profile's overrides."""
+    from icwm_mj.settings import settings_for
 
     base = settings_for(env).discovery
     over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in (overrides or {}).items()}

@@ -253,10 +253,10 @@ def write_video(frames: np.ndarray, out: str | Path, fps: float = 10.0) -> Path:
 def scene_xml(source) -> str:
     """The MJCF of a :class:`icwm_mj.viz.replay.Source`: the layout's exported scene, or the ``.xml`` itself."""
     if source.layout is not None:
-        from icwm_mj.envs.registry import ENVS
+        from icwm_mj.envs.registry import sim_class
         from icwm_mj.scenes.builder import build_model
 
-        return build_model(source.layout, ENVS[source.layout.env].physics())[1]    # = export_mjcf's text
+        return build_model(source.layout, sim_class(source.layout.env).physics())[1]    # = export_mjcf's text
     if source.kind == "mjcf":
         return Path(source.path).read_text()
     raise RenderError(f"{source.path}: a {source.kind} has no scene to render (give a dataset, layout or MJCF)")

@@ -102,12 +102,14 @@ class Source:
 
 # ---------------------------------------------------------------------------- loading
 def _layout_model(layout) -> mujoco.MjModel:
-    from icwm_mj.envs.registry import ENVS
+    from icwm_mj.envs.registry import sim_class
     from icwm_mj.scenes.builder import build_model
 
-    if layout.env not in ENVS:
-        raise ViewError(f"layout env {layout.env!r} is unknown (known: {', '.join(sorted(ENVS))})")
-    return build_model(layout, ENVS[layout.env].physics(), rig=True)[0]
+    try:
+        cls = sim_class(layout.env)
+    except ValueError as e:
+        raise ViewError(f"layout env {layout.env!r}: {e}") from None
+    return build_model(layout, cls.physics(), rig=True)[0]
 
 
 def _with_layout_goals(geom: SceneGeometry, layout) -> SceneGeometry:
@@ -224,7 +226,7 @@ def attach_model(source: Source, model_dir: str | Path) -> Source:
 
 def predict_episode(wm, ep: Episode, state_names, action_names) -> np.ndarray:
     """(T, n_state) the model's ŝ_{t+1} for every transition of ``ep`` (history rebuilt for R-ICWM)."""
-    from icwm_mj.models.data import Transitions
+    from icwm_mj.data import Transitions
 
     T = ep.steps
     data = Transitions(ep.states[:-1], ep.actions, ep.states[1:], np.zeros(T, np.int64),

@@ -8,7 +8,6 @@ import pytest
 from icwm_mj.collect.datasets import (
     EVAL_SIGMA,
     NORTH_EAST,
-    PAPER_CARDINALITY,
     PROFILES,
     CollectSpec,
     collect,
@@ -151,7 +150,8 @@ def test_eval_set_specs_and_paper_cardinalities():
     assert PROFILES["paper-high"].train_transitions("give_way", 2, "full") == 119_886
     with pytest.raises(ValueError, match="no cardinality"):
         PROFILES["paper-high"].train_transitions("navigation", 2, "full")
-    assert len(PAPER_CARDINALITY) == 6
+    assert len(PROFILES["paper"].cardinality) == 6 and len(PROFILES["paper-high"].cardinality) == 2
+    assert PROFILES["paper"].train_transitions("navigation", 2, "partial") == 285_285
 
 
 def test_bad_specs_name_the_field(expert):

@@ -33,6 +33,7 @@ def test_cli_smoke_run_writes_datasets_table_and_resumes(tmp_path, capsys):
     assert "| give_way | train | 0.50 |" in out and "| give_way | adversarial | 0.00 |" in out
     run = json.loads((root / "run.json").read_text())
     assert run["profile"] == "smoke" and run["sigma"] == [0.5]
+    assert run["obs"] == ["full", "noisy"] and run["progress"] is False and run["expert"] == "scripted"
     ds = load_dataset(root / "noisy" / "train-sigma0.50.arrow")
     assert ds.n_transitions == 2_000 and ds.manifest["obs_mode"] == "noisy"
     assert load_dataset(root / "full" / "adversarial.arrow").n_episodes == 4

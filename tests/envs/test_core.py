@@ -130,4 +130,4 @@ def test_make_rejects_bad_arguments():
     with pytest.raises(ValueError, match="obs"):
         make("give_way", obs="partial")
     with pytest.raises(ValueError, match="n_agents"):
-        make("navigation", n_agents=17)          # the layout validator's limit (ENV_AGENTS)
+        make("navigation", n_agents=17)          # the scene's limit (SceneRules.agent_range)

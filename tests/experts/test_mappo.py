@@ -43,6 +43,9 @@ def test_log_checkpoint_and_manifest(run):
     assert m["layout_hash"] == make("navigation", n_agents=2).layout.hash
     assert m["evaluation"]["episodes"] == 3 and m["meets_bar"] is False        # 3 episodes never meet it
     assert m["config"]["actor_cells"] == 64 and m["config"]["lr"] == 5e-4
+    cfg = json.loads((out / "config.json").read_text())                          # the resolved run config
+    assert cfg["mappo"] == m["config"] and cfg["mappo"]["worlds"] == 8 and cfg["frames"] == 1000
+    assert cfg["resumed"] is True and cfg["n_agents"] == 2
 
 
 def test_deterministic_policy(run):
@@ -121,9 +124,9 @@ def test_stacked_mlp_is_the_torchrl_function(centralized):
 def _learner(env="navigation", worlds=8, steps=20, **over):
     from dataclasses import replace
 
-    from icwm_mj.experts.mappo import PAPER
     from icwm_mj.experts.train import Learner, ShapedWorlds, env_dims
-    cfg = replace(PAPER[env], worlds=worlds, rollout_steps=steps, minibatch=40, epochs=1, **over)
+    from icwm_mj.settings import settings_for
+    cfg = replace(settings_for(env).mappo, worlds=worlds, rollout_steps=steps, minibatch=40, epochs=1, **over)
     sim = make(env, batch=worlds, seed=0)
     return Learner(cfg, env_dims(env, sim), ShapedWorlds(sim, "none", cfg.gamma), seed=0)
 

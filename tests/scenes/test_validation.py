@@ -18,7 +18,6 @@ from hypothesis import strategies as st
 from icwm_mj.envs import make
 from icwm_mj.scenes.defaults import default_layout, navigation
 from icwm_mj.scenes.layout import (
-    ENV_AGENTS,
     Layout,
     LayoutError,
     Rect,
@@ -26,6 +25,7 @@ from icwm_mj.scenes.layout import (
     draw_separated,
     min_separation,
 )
+from icwm_mj.settings import SETTINGS
 
 FAST = 5.0   # seconds: no bad input may take longer than this to be refused
 
@@ -146,7 +146,7 @@ def test_tools_and_make_share_the_agent_limits():
         make("navigation", n_agents=17)
     with pytest.raises(LayoutError, match="n_agents"):
         navigation(17)
-    assert ENV_AGENTS["give_way"] == ENV_AGENTS["two_door"] == (2, 2)
+    assert SETTINGS["give_way"].scene.agent_range == SETTINGS["two_door"].scene.agent_range == (2, 2)
 
 
 # ---------------------------------------------------------------------- accepted but ignored
@@ -226,7 +226,7 @@ def _rect(draw, lo: float, hi: float) -> dict:
 @st.composite
 def specs(draw) -> dict:
     """Mutations of the default layouts: agent counts, radii, spawn regions, goals, walls, names."""
-    env = draw(st.sampled_from(sorted(ENV_AGENTS)))
+    env = draw(st.sampled_from(sorted(SETTINGS)))
     d = default_layout(env).to_dict()
     (bx0, by0), (bx1, by1) = d["bounds"]["lo"], d["bounds"]["hi"]
     span = (min(bx0, by0) - 0.3, max(bx1, by1) + 0.3)

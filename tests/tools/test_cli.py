@@ -10,7 +10,8 @@ from icwm_mj.experts.evaluate import main as evaluate_main
 
 
 @pytest.mark.parametrize("argv", [["--sigma", "1.5"], ["--sigma", "nan"], ["--sigma", "-0.1"], ["--seed", "-1"],
-                                  ["--agents", "9"], ["--obs", "partial"]])
+                                  ["--agents", "9"], ["--obs", "partial"], ["--seed", "x"], ["--profile", "big"],
+                                  ["--env", "soccer"]])
 def test_collect_refuses_bad_arguments_before_writing(tmp_path, capsys, argv):
     with pytest.raises(SystemExit) as exit_:
         collect_main(["--env", "give_way", "--what", "train", "--out", str(tmp_path / "c"), *argv])

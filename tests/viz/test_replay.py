@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from icwm_mj.collect.datasets import CollectSpec, collect_to
-from icwm_mj.envs.registry import ENVS, make
+from icwm_mj.envs.registry import make, sim_class
 from icwm_mj.experts import load_expert
 from icwm_mj.scenes.builder import build_model
 from icwm_mj.scenes.defaults import default_layout
@@ -57,7 +57,7 @@ def test_scene_geometry_is_read_from_the_model(env, shift):
     layout = default_layout(env)
     if shift:
         layout = apply_shifts(layout, [shift])
-    geom = scene_geometry(build_model(layout, ENVS[env].physics())[0])
+    geom = scene_geometry(build_model(layout, sim_class(env).physics())[0])
     assert len(geom.walls) == len(layout.walls)
     walls = sorted((round(w.center[0], 6), round(w.center[1], 6)) for w in geom.walls)
     assert walls == sorted((round(w.center[0], 6), round(w.center[1], 6)) for w in layout.walls)
@@ -75,7 +75,7 @@ def test_lidar_segments_end_where_the_state_says():
     sim.place(0, position=[0.0, 0.0], velocity=[0, 0])
     sim.place(1, position=[0.3, 0.0], velocity=[0, 0])
     state = dict(zip(sim.schema.names, sim.true_state()[0]))
-    geom = scene_geometry(build_model(sim.layout, ENVS["navigation"].physics())[0])
+    geom = scene_geometry(build_model(sim.layout, sim_class("navigation").physics())[0])
     seg = lidar_segments(state, geom.agents[0])
     lengths = np.linalg.norm(seg[:, 1, :2] - seg[:, 0, :2], axis=1)
     assert np.allclose(lengths, [state[f"agent0.lidar{k:02d}"] for k in range(12)])

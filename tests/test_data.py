@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from icwm_mj.models import DatasetError, Transitions
+from icwm_mj.data import DatasetError, Transitions
 
 
 def _data(ids=(0, 0, 0, 1, 1)) -> Transitions:
@@ -50,3 +50,10 @@ def test_bad_fields_are_named(field, kwargs) -> None:
     args.update(kwargs)
     with pytest.raises(DatasetError, match=field):
         Transitions(**args)
+
+
+def test_the_models_re_export_the_contract() -> None:
+    import icwm_mj.models
+    import icwm_mj.models.errors
+    assert icwm_mj.models.Transitions is Transitions
+    assert icwm_mj.models.DatasetError is icwm_mj.models.errors.DatasetError is DatasetError

@@ -1,4 +1,8 @@
-"""The data contract of the world models: a flat set of named transitions.
+"""The data contract between collection and the world models: a flat set of named transitions.
+
+It sits below every stage (like :mod:`icwm_mj.io`; numpy only): collection produces it
+(:meth:`icwm_mj.collect.storage.Dataset.transitions`), the models, baselines and viewers consume it,
+and none of them has to import another stage for it. ``icwm_mj.models`` re-exports it.
 
 A :class:`Transitions` holds ``n`` transitions ``(s_t, a_t) -> s_{t+1}`` as plain numpy arrays plus
 the episode each row belongs to. Rows of one episode must be contiguous and in time order; that is
@@ -13,7 +17,9 @@ from typing import Sequence
 
 import numpy as np
 
-from icwm_mj.models.errors import DatasetError
+
+class DatasetError(ValueError):
+    """A transition dataset has the wrong shape, dtype or episode layout."""
 
 
 def _as_2d(name: str, value: np.ndarray) -> np.ndarray:
