@@ -640,10 +640,9 @@ def mask_ablation(ctx) -> dict:
 def _structure_rows(ctx) -> list[dict]:
     """One row per (model cell, member, evaluation set): its relative error and the graph error of
     the discovered mask on its training dataset."""
-    disc = {}
-    for d in ctx.cells("discovery", algorithm=ctx.profile.model_mask):
-        s = ctx.graph_scores(d)
-        disc[d.inputs["data"]] = s
+    disc = {}                          # training dataset key -> graph scores of its model_mask discovery
+    for sc in ctx.cells("score", algorithm=ctx.profile.model_mask):
+        disc[ctx.cell(sc.inputs["discovery"]).inputs["data"]] = ctx.graph_scores(sc)
     out = []
     for ev in ctx.cells("evaluate"):
         m = ctx.cell(ev.inputs["model"])

@@ -82,7 +82,7 @@ class SweepContext:
     def cells(self, stage: str | None = None, *, done: bool = True, **tags: Any) -> list[Cell]:
         """Cells of ``stage`` whose tags match (tags: env, obs, agents, regime, replicate, sigma,
         transitions, kind (dataset: train / adversarial / biased_optimal / random), algorithm
-        (discovery), model and mask (model / evaluate)); only finished ones unless ``done=False``."""
+        (discovery, score), model and mask (model / evaluate)); only finished ones unless ``done=False``."""
         return [c for c in self.plan.select(stage, **tags) if not done or self.store.is_done(c)]
 
     def cell(self, key: str) -> Cell:
@@ -131,10 +131,21 @@ class SweepContext:
             c = self.plan[c.inputs["mask"]]
         return stages.load_cell_mask(self.folder(c))
 
-    def graph_scores(self, cell: Cell | str) -> dict[str, float]:
-        """Graph metrics of a discovery cell against the ground truth (``scores.json``)."""
+    def score_cell(self, cell: Cell | str) -> Cell:
+        """The ``score`` cell of a discovery cell (its graph against the ground truth); a score
+        cell is returned as is."""
         c = self.plan[cell] if isinstance(cell, str) else cell
-        return json.loads((self.folder(c) / "scores.json").read_text())
+        if c.stage == "score":
+            return c
+        found = [s for s in self.plan.select("score") if s.inputs["discovery"] == c.key]
+        if len(found) != 1:
+            raise KeyError(f"{c.stage} cell {c.key}: {len(found)} score cells (need exactly 1)")
+        return found[0]
+
+    def graph_scores(self, cell: Cell | str) -> dict[str, float]:
+        """Graph metrics against the ground truth (``scores.json``) of a score cell, or of the
+        score cell of a discovery cell."""
+        return json.loads((self.folder(self.score_cell(cell)) / "scores.json").read_text())
 
     def model(self, cell: Cell | str, device: str = "cpu"):
         """The trained K-member :class:`icwm_mj.models.WorldModel` of a model cell

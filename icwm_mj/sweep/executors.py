@@ -26,9 +26,10 @@ from icwm_mj.sweep.plan import Plan, estimate
 from icwm_mj.sweep.stages import STAGE_ORDER
 
 EXECUTORS = ("local", "ray", "serial")
-# which ready cell goes first: evaluations (cheap, they turn a model into results), then the cheap
-# data / discovery / baseline cells of every regime, then the expensive models, each in plan order
-PRIORITY = {"evaluate": 0, "dataset": 1, "truth": 1, "discovery": 1, "baseline": 1, "model": 2}
+# which ready cell goes first: evaluations and graph scores (cheap, they turn a model or a mask into
+# results), then the cheap data / discovery / baseline cells of every regime, then the expensive
+# models, each in plan order
+PRIORITY = {"evaluate": 0, "score": 0, "dataset": 1, "truth": 1, "discovery": 1, "baseline": 1, "model": 2}
 
 
 @dataclass

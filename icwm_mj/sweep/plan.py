@@ -2,8 +2,12 @@
 
 For every (agents, obs): the ground-truth graph and the three evaluation sets; for every sample
 regime, replicate and σ: the training dataset, its persistence/linear baselines, one discovery
-cell per algorithm, and for every model kind trained at that σ one K-member ensemble and its
-evaluation. FOCUS and BC-WM (``sigma0_models``) train at σ = 0 only.
+cell per algorithm and its ``score`` cell (the graph metrics against the ground truth), and for
+every model kind trained at that σ one K-member ensemble and its evaluation. FOCUS and BC-WM
+(``sigma0_models``) train at σ = 0 only.
+
+The truth and dataset cells key on the pinned expert's id; the ground truth is an input of the
+score cells only, so discovery, model and evaluate keys do not depend on it.
 """
 
 from __future__ import annotations
@@ -97,7 +101,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
             base = {"env": env, "obs": obs, "agents": agents}
             expert = _expert_id(env, agents, obs, experts)
             truth = plan.add(Cell("truth", {"env": env, "obs": obs, "n_agents": agents, "n_worlds": p.truth_worlds,
-                                            "n_states": p.truth_states, "seed": p.seed,
+                                            "n_states": p.truth_states, "seed": p.seed, "expert_id": expert,
                                             "_units": p.truth_states},
                                   label=f"truth {env}/{obs}/n{agents}", tags=dict(base)))
             evals = {}
@@ -132,9 +136,13 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                             masks[alg] = plan.add(Cell(
                                 "discovery", {"algorithm": alg, "settings": dict(p.discovery),
                                               "max_transitions": p.discovery_max_transitions, "_units": n_disc},
-                                {"data": data, "truth": truth},
+                                {"data": data},
                                 label=f"{alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                 tags={**tags, "algorithm": alg}))
+                            plan.add(Cell("score", {"matrix": "typical", "version": 1, "_units": 1},
+                                          {"discovery": masks[alg], "truth": truth},
+                                          label=f"score {alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
+                                          tags={**tags, "algorithm": alg}))
                         for kind in model_kinds_at(p, sigma):
                             mcfg = {"n_agents": agents, **p.model_config, **p.model_config_by_model.get(kind, {})}
                             epochs = p.epochs_by_model.get(kind, p.epochs)
@@ -164,7 +172,7 @@ DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2
     # dataset: seconds per transition at batch 64 (measured: give_way 0.44 ms, navigation MAPPO 0.93 ms,
     # two_door scripted 0.34 ms)
     "dataset": {"give_way": 4.4e-4, "navigation": 9.5e-4, "two_door": 3.5e-4}, "truth": 2e-3, "discovery": 2e-4,
-    "baseline": 3e-6, "evaluate": 1.0,
+    "score": 0.5, "baseline": 3e-6, "evaluate": 1.0,
     # model: seconds per (training row x epoch x member), K = 5 batched, batch 128, measured on give_way 30k
     "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5},
 }

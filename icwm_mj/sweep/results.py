@@ -7,8 +7,10 @@ One row per (cell, evaluation set, metric): ``row_kind`` says which cell made it
   :data:`MODEL_METRICS`; ``persistence`` and ``linear`` hold the same metric for the two
   baselines fitted on the same training dataset and scored on the same evaluation set.
   ``graph_*`` are the scores of the dataset's ``graph_algorithm`` (the mask the masked models
-  get; for AWM the graph of its training data, which it never sees: the C5 control).
-* ``discovery`` rows — a discovery cell: ``mask`` is the algorithm, ``metric`` a graph metric.
+  get; for AWM the graph of its training data, which it never sees: the C5 control), read from
+  the ``score`` cell of that discovery cell.
+* ``discovery`` rows — a ``score`` cell (a discovery cell's graph against the ground truth):
+  ``mask`` is the algorithm, ``metric`` a graph metric, ``cell`` the score cell.
 * ``analysis:NAME`` rows — appended by analyses through :class:`icwm_mj.sweep.SweepContext`.
 
 Metrics: ``mse`` (Σ over dims, mean over transitions), ``delta_variance`` (MSE / Var of the
@@ -72,18 +74,19 @@ def build_rows(plan: Plan, store: CellStore) -> list[dict[str, Any]]:
     p = plan.profile
     rows: list[dict[str, Any]] = []
     scores: dict[tuple[str, str], dict] = {}          # (dataset key, algorithm) -> graph scores
-    for c in plan.select("discovery"):
+    for c in plan.select("score"):
         if not store.is_done(c):
             continue
         s = _json(store.path(c) / "scores.json")
-        scores[(c.inputs["data"], c.config["algorithm"])] = s
+        dkey = plan[c.inputs["discovery"]].inputs["data"]
+        scores[(dkey, c.tags["algorithm"])] = s
         t = c.tags
         for m in GRAPH_METRICS:
             if m in s and s[m] is not None:
                 rows.append(_row(row_kind="discovery", env=t["env"], obs=t["obs"], agents=t["agents"],
                                  regime=t["regime"], replicate=t["replicate"], transitions=t["transitions"],
-                                 sigma=t["sigma"], mask=c.config["algorithm"], metric=m, value=float(s[m]),
-                                 cell=c.key, dataset=c.inputs["data"]))
+                                 sigma=t["sigma"], mask=t["algorithm"], metric=m, value=float(s[m]),
+                                 cell=c.key, dataset=dkey))
     base: dict[tuple[str, str, str], dict] = {}       # (dataset key, eval set, baseline) -> row
     for c in plan.select("baseline"):
         if store.is_done(c):

@@ -8,11 +8,17 @@ stage          inputs                                  artifacts
 =============  =====================================  ==========================================
 ``dataset``    —                                       ``data.arrow`` + ``data.json`` (collect)
 ``truth``      —                                       ``truth.json`` (ground-truth graph)
-``discovery``  ``data``, ``truth``                     ``mask.npz``, ``scores.json``
+``discovery``  ``data``                                ``mask.npz``, ``view_mask.npz``
+``score``      ``discovery``, ``truth``                ``scores.json`` (graph metrics)
 ``model``      ``train``, ``mask`` (masked kinds)      ``model/`` checkpoint (K-member ensemble)
 ``baseline``   ``train``, one per evaluation set       ``rows.json`` (persistence, linear)
 ``evaluate``   ``model``, one per evaluation set       ``rows.json`` (one row per member x set)
 =============  =====================================  ==========================================
+
+The ground truth enters only the ``score`` cells: discovery, model and evaluate cells do not
+depend on it, so a new ground truth (another expert, more states) re-scores the graphs and
+re-trains nothing. The ``truth`` and ``dataset`` cells key on the expert that samples their
+states (``expert_id``, pinned by the planner) and refuse to run with another.
 """
 
 from __future__ import annotations
@@ -49,11 +55,13 @@ def truth_adjacency(truth) -> np.ndarray:
     return np.asarray(typical if typical is not None else truth.adjacency, dtype=bool)
 
 
-def load_cell_mask(folder: Path):
-    """The :class:`icwm_mj.discovery.LaggedMask` stored by a discovery cell."""
+def load_cell_mask(folder: Path, name: str = "mask.npz"):
+    """The :class:`icwm_mj.discovery.LaggedMask` stored by a discovery cell: ``mask.npz`` (the
+    world-model mask over the full inputs) or ``view_mask.npz`` (the mask over the discovery view,
+    the one graphs are scored on)."""
     from icwm_mj.discovery import LaggedMask
 
-    z = np.load(Path(folder) / "mask.npz", allow_pickle=False)
+    z = np.load(Path(folder) / name, allow_pickle=False)
     meta = json.loads(str(z["meta"]))
     return LaggedMask(inputs=tuple(meta["inputs"]), outputs=tuple(meta["outputs"]), p_values=z["p_values"],
                       soft=z["soft"], binary=z["binary"], alpha=meta["alpha"], kappa=meta["kappa"],
@@ -77,18 +85,38 @@ def split_train_val(tr, val_fraction: float):
     return tr.subset(np.nonzero(tr.episode_ids < cut)[0]), tr.subset(np.nonzero(tr.episode_ids >= cut)[0])
 
 
+def save_cell_mask(path: Path, mask) -> None:
+    """Write a :class:`icwm_mj.discovery.LaggedMask` as ``.npz`` (read by :func:`load_cell_mask`)."""
+    import io
+
+    meta = {"inputs": list(mask.inputs), "outputs": list(mask.outputs), "alpha": mask.alpha, "kappa": mask.kappa,
+            "eps": mask.eps, "lag": mask.lag}
+    buf = io.BytesIO()
+    np.savez(buf, p_values=np.asarray(mask.p_values), soft=np.asarray(mask.soft), binary=np.asarray(mask.binary),
+             meta=np.asarray(json.dumps(meta)))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_pinned_expert(env: str, n_agents: int, obs: str, expert_id: str):
+    """The expert ``expert_id`` the planner pinned (``scripted/...`` or ``mappo/...``); raises if the
+    setting's checkpoint now loads as another expert."""
+    from icwm_mj.experts import load_expert
+
+    kind = expert_id.split("/")[0]
+    expert = load_expert(env, n_agents=n_agents, obs=obs, kind=kind)
+    if expert.id != expert_id:
+        raise RuntimeError(f"expert: planned with {expert_id!r}, loaded {expert.id!r} (its checkpoint "
+                           f"changed); re-plan with --refresh-experts")
+    return expert
+
+
 # ---------------------------------------------------------------------- stages
 def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
     from icwm_mj.collect import CollectSpec, collect_to
-    from icwm_mj.experts import load_expert
 
     c = cell.config
     spec = CollectSpec(**c["spec"])
-    kind = c["expert_id"].split("/")[0]           # scripted / mappo: the expert the plan pinned
-    expert = load_expert(spec.env, n_agents=spec.n_agents, obs=spec.obs, kind=kind)
-    if expert.id != c["expert_id"]:
-        raise RuntimeError(f"expert: planned with {c['expert_id']!r}, loaded {expert.id!r} (its checkpoint "
-                           f"changed); re-plan with --refresh-experts")
+    expert = load_pinned_expert(spec.env, spec.n_agents, spec.obs, c["expert_id"])
     ds = collect_to(folder / "data.arrow", spec, expert, progress=False)
     return {"transitions": int(ds.n_transitions), "episodes": int(ds.n_episodes),
             "sha256": ds.manifest.get("sha256") or ds.manifest.get("data_sha256")}
@@ -98,11 +126,15 @@ def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
     from icwm_mj.envs.ground_truth import ground_truth_graph
 
     c = cell.config
+    # the states are drawn by the expert the datasets use (pinned in the config, so in the key)
+    expert = load_pinned_expert(c["env"], c["n_agents"], c["obs"], c["expert_id"])
     g = ground_truth_graph(c["env"], obs=c["obs"], n_agents=c["n_agents"], n_states=c["n_states"],
-                           n_worlds=c["n_worlds"], seed=c["seed"])
+                           n_worlds=c["n_worlds"], seed=c["seed"], expert=expert)
+    if g.meta.get("expert") != c["expert_id"]:
+        raise RuntimeError(f"ground truth: sampled with expert {g.meta.get('expert')!r}, planned {c['expert_id']!r}")
     g.save(folder / "truth.json")
     adj = truth_adjacency(g)
-    return {"edges": int(adj.sum()), "n_samples": int(g.n_samples)}
+    return {"edges": int(adj.sum()), "n_samples": int(g.n_samples), "expert": c["expert_id"]}
 
 
 def discovery_settings(env: str, overrides: dict[str, Any]):
@@ -127,25 +159,29 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
             ds = dc.replace(ds, states=ds.states[:r], obs=ds.obs[:r], actions=ds.actions[:r], rewards=ds.rewards[:r],
                             terminated=ds.terminated[:r], truncated=ds.truncated[:r], random=ds.random[:r],
                             offsets=off)
-    truth = load_cell_truth(inputs["truth"])
-    from icwm_mj.discovery.study import discover_dataset, graph_scores
+    from icwm_mj.discovery.study import discover_dataset
 
     settings = discovery_settings(ds.manifest["env"], c.get("settings") or {})
     disc = discover_dataset(ds, algorithm=c["algorithm"], settings=settings)
-    mask = disc.mask
-    scores = graph_scores(disc, truth)
-    seconds = disc.seconds
+    save_cell_mask(folder / "mask.npz", disc.mask)
+    save_cell_mask(folder / "view_mask.npz", disc.view_mask)
+    return {"discovery_seconds": disc.seconds, "settings": dataclasses.asdict(settings),
+            "edges": int(np.asarray(disc.mask.binary).sum())}
+
+
+def stage_score(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    """Graph metrics of a discovery cell's view mask against a ground truth (``scores.json``)."""
+    from types import SimpleNamespace
+
+    from icwm_mj.discovery.study import graph_scores
+
+    view_mask = load_cell_mask(inputs["discovery"], "view_mask.npz")
+    truth = load_cell_truth(inputs["truth"])
+    # graph_scores reads only the discovery's view mask
+    scores = graph_scores(SimpleNamespace(view_mask=view_mask), truth, matrix=cell.config["matrix"])
     scores = {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in scores.items()}
-    meta = {"inputs": list(mask.inputs), "outputs": list(mask.outputs), "alpha": mask.alpha, "kappa": mask.kappa,
-            "eps": mask.eps, "lag": mask.lag}
-    import io
-    buf = io.BytesIO()
-    np.savez(buf, p_values=np.asarray(mask.p_values), soft=np.asarray(mask.soft), binary=np.asarray(mask.binary),
-             meta=np.asarray(json.dumps(meta)))
-    atomic_write_bytes(folder / "mask.npz", buf.getvalue())
     atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
-    return {"discovery_seconds": seconds, "settings": dataclasses.asdict(settings),
-            "edges": int(np.asarray(mask.binary).sum()), "graph_error": scores.get("normalized_spectral")}
+    return {"graph_error": scores.get("normalized_spectral"), "shd": scores.get("shd")}
 
 
 def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
@@ -216,9 +252,9 @@ def stage_baseline(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[st
     return {"rows": len(rows), "linear": "icwm_mj.evaluation.baselines.Ridge"}
 
 
-STAGES = {"dataset": stage_dataset, "truth": stage_truth, "discovery": stage_discovery, "model": stage_model,
-          "baseline": stage_baseline, "evaluate": stage_evaluate}
-STAGE_ORDER = ("dataset", "truth", "discovery", "baseline", "model", "evaluate")
+STAGES = {"dataset": stage_dataset, "truth": stage_truth, "discovery": stage_discovery, "score": stage_score,
+          "model": stage_model, "baseline": stage_baseline, "evaluate": stage_evaluate}
+STAGE_ORDER = ("dataset", "truth", "discovery", "score", "baseline", "model", "evaluate")
 
 
 def train_config_dict(**kw: Any) -> dict[str, Any]:

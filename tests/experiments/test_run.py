@@ -90,7 +90,7 @@ def test_kill_9_then_resume_gives_the_same_table(tiny_run, tiny_profile_file, tm
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done = list(out.glob("cells/*/*/done.json"))
-    assert 6 <= len(done) < 23, "the kill should land mid-sweep"
+    assert 6 <= len(done) < 19, "the kill should land mid-sweep"      # 19 cells in all
     for p in done:                       # nothing that looks finished is incomplete
         rec = json.loads(p.read_text())
         for name, meta in rec["files"].items():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from icwm_mj.evaluation.metrics import mse
-from icwm_mj.sweep import CellStore, SweepContext, build_plan, load_profile, run_plan
+from icwm_mj.sweep import CellStore, SweepContext, build_plan, load_profile, run_plan, stages
 from icwm_mj.sweep.results import build_rows, to_table
 
 
@@ -31,9 +31,27 @@ def test_accessors(ctx):
     assert ctx.train_dataset("full", 0.5).manifest["sigma"] == 0.5
     fit, val = ctx.split(m)
     assert fit.n + val.n == ctx.dataset(m).n_transitions
-    assert "normalized_spectral" in ctx.graph_scores(ctx.cells("discovery", sigma=0.99)[0])
+    disc = ctx.cells("discovery", sigma=0.99)[0]
+    scores = ctx.graph_scores(disc)
+    assert "normalized_spectral" in scores and ctx.graph_scores(ctx.score_cell(disc)) == scores
+    truth_cell = ctx.cells("truth", obs="full")[0]
+    assert ctx.truth("full").meta["expert"] == truth_cell.config["expert_id"] == ctx.dataset(disc).manifest["expert_id"]
     with pytest.raises(KeyError, match="no mask"):
         ctx.mask(ctx.cells("model", model="awm")[0])
+
+
+def test_score_cells_match_scoring_the_discovery_directly(ctx):
+    """Splitting scoring out of discovery keeps the numbers: discover again and score in one go."""
+    from icwm_mj.discovery.study import discover_dataset, graph_scores
+
+    for disc in ctx.cells("discovery"):
+        direct = discover_dataset(ctx.dataset(disc), algorithm=disc.config["algorithm"],
+                                  settings=stages.discovery_settings("give_way", disc.config["settings"]))
+        want = graph_scores(direct, ctx.truth(disc.tags["obs"]))
+        got = ctx.graph_scores(disc)
+        assert set(got) == set(want)
+        for k, v in want.items():
+            assert got[k] == pytest.approx(float(v), nan_ok=True), k
 
 
 def test_analysis_cell_is_cached_and_lands_in_the_table(ctx):

@@ -1,0 +1,57 @@
+"""The plan's keys: the ground truth keys on its expert and feeds the score cells only."""
+
+import json
+
+from icwm_mj.sweep import CellStore, build_plan, execute_cell, load_profile
+from icwm_mj.sweep.cells import Cell
+
+PINNED = {("give_way", 2, "full"): "mappo/give_way-full@d02e82b587b0"}
+DOWNSTREAM = ("dataset", "baseline", "discovery", "model", "evaluate")
+
+
+def _keys(plan, stage):
+    return sorted(c.key for c in plan.select(stage))
+
+
+def _plan(tiny_profile_file, experts=PINNED, **overrides):
+    return build_plan(load_profile("give_way", "tiny", path=tiny_profile_file, overrides=overrides),
+                      experts=dict(experts))
+
+
+def test_truth_keys_on_the_expert(tiny_profile_file):
+    a = _plan(tiny_profile_file)
+    b = _plan(tiny_profile_file, experts={("give_way", 2, "full"): "scripted/give_way"})
+    (ta,), (tb,) = a.select("truth"), b.select("truth")
+    assert ta.config["expert_id"] == "mappo/give_way-full@d02e82b587b0"
+    assert tb.config["expert_id"] == "scripted/give_way" and ta.key != tb.key
+    # the datasets use the same pinned expert as the truth
+    assert {c.config["expert_id"] for c in a.select("dataset")} == {ta.config["expert_id"]}
+
+
+def test_discovery_and_models_do_not_depend_on_the_truth(tiny_profile_file):
+    a = _plan(tiny_profile_file)
+    b = _plan(tiny_profile_file, truth_states=128, truth_worlds=64)      # another ground truth
+    assert _keys(a, "truth") != _keys(b, "truth")
+    for stage in DOWNSTREAM:
+        assert _keys(a, stage) == _keys(b, stage), stage
+    assert set(_keys(a, "score")).isdisjoint(_keys(b, "score"))           # only the scores re-key
+    truth = a.select("truth")[0].key
+    for c in a.cells:
+        assert (truth in c.inputs.values()) == (c.stage == "score"), c.stage
+    for s in a.select("score"):                                           # one score cell per discovery cell
+        assert a[s.inputs["discovery"]].stage == "discovery" and s.tags == a[s.inputs["discovery"]].tags
+    assert len(a.select("score")) == len(a.select("discovery"))
+
+
+def test_truth_cell_samples_with_its_pinned_expert(tmp_path, monkeypatch):
+    monkeypatch.setenv("ICWM_CACHE", str(tmp_path / "cache"))
+    config = {"env": "give_way", "obs": "full", "n_agents": 2, "n_worlds": 16, "n_states": 16, "seed": 0}
+    scripted = Cell("truth", {**config, "expert_id": "scripted/give_way"})
+    res = execute_cell(scripted, tmp_path)
+    assert res["status"] == "done", res.get("error")
+    truth = json.loads((CellStore(tmp_path).path(scripted) / "truth.json").read_text())
+    assert truth["meta"]["expert"] == "scripted/give_way"                 # not the default (MAPPO) expert
+    stale = Cell("truth", {**config, "expert_id": "mappo/give_way-full@000000000000"})
+    res = execute_cell(stale, tmp_path)
+    assert res["status"] == "failed" and "planned with" in res["error"]
+
