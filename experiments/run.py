@@ -1,6 +1,7 @@
 """``python -m experiments.run``: the whole ICWM pipeline for one env as a resumable sweep.
 
 expert -> σ-mixture datasets and the three evaluation sets -> ground truth -> PC and PCMCI+ masks
+(scored against the ground truth in their own ``score`` cells, which nothing downstream needs)
 -> the six world models x K seeds (one K-member ensemble per cell) -> evaluation (with the
 persistence and linear baselines of the same cell) -> ``results.parquet`` / ``results.csv`` ->
 figures -> ``report.md``, all in ``OUT/ENV/PROFILE/``. The grid is data:
