@@ -146,43 +146,12 @@ def derive_seeds(seed: int, purpose: str) -> tuple[int, int]:
 # ---------------------------------------------------------------------- adversarial starts
 def adversarial_start(sim: Sim) -> StartHook:
     """The paper's adversarial start state of ``sim``'s env (Appendix "Evaluation Dataset
-    Configuration"), as a hook applied to freshly reset worlds."""
-    if sim.name == "navigation":
-        return _navigation_swap
-    if sim.name == "give_way":
-        return _give_way_same_side
-    if sim.name == "two_door":
-        return _two_door_red_open
-    raise ValueError(f"no adversarial start defined for env {sim.name!r}")
-
-
-def _navigation_swap(sim: Sim, ids: np.ndarray) -> None:
-    """Agent i starts at rest on goal (i + 1) mod n: a head-on swap for 2 agents, a cyclic one for 3/4."""
-    goals = sim.goals()[ids]
-    for i in range(sim.n_agents):
-        sim.place(i, goals[:, (i + 1) % sim.n_agents], velocity=(0.0, 0.0), ids=ids)
-
-
-GIVE_WAY_OFFSET = 0.2   # each agent sits 0.2 from the side's spawn point (2 r = 0.32 < 0.4 apart)
-
-
-def _give_way_same_side(sim: Sim, ids: np.ndarray) -> None:
-    """Both agents at the same end (left or right, drawn per episode), green (agent 1) strictly
-    left of blue (agent 0), with VMAS's +-0.02 spawn noise."""
-    side = np.where(sim.rng.random(len(ids)) < 0.5, -1.0, 1.0)
-    noise = sim.rng.uniform(-0.02, 0.02, (len(ids), 2, 2))
-    centre = 2.0 * side
-    green = np.stack([centre - GIVE_WAY_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 1]
-    blue = np.stack([centre + GIVE_WAY_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 0]
-    sim.place(0, blue, velocity=(0.0, 0.0), ids=ids)
-    sim.place(1, green, velocity=(0.0, 0.0), ids=ids)
-
-
-def _two_door_red_open(sim: Sim, ids: np.ndarray) -> None:
-    """Agents spawn at random in the left room as usual; the red door starts open, blue closed."""
-    red, blue = sim.door_names            # TwoDoor orders its doors (red, blue) by colour
-    sim.set_door(red, True, ids)
-    sim.set_door(blue, False, ids)
+    Configuration"), as a hook applied to freshly reset worlds: the env's own
+    :meth:`~icwm_mj.envs.core.Sim.adversarial_start`."""
+    hook = type(sim).adversarial_start
+    if hook is Sim.adversarial_start:
+        raise ValueError(f"no adversarial start defined for env {sim.name!r}")
+    return hook
 
 
 # ---------------------------------------------------------------------- collection

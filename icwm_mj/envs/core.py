@@ -165,6 +165,12 @@ class Sim:
         termination."""
         return np.asarray(result.terminated, bool)
 
+    def adversarial_start(self, ids: np.ndarray) -> None:
+        """Put the freshly reset worlds ``ids`` into the env's adversarial start state (the paper's
+        Appendix "Evaluation Dataset Configuration"; :func:`icwm_mj.collect.adversarial_start`).
+        An env without one does not override this."""
+        raise ValueError(f"no adversarial start defined for env {self.name!r}")
+
     # ------------------------------------------------------------------ public API
     @property
     def obs_dim(self) -> int:

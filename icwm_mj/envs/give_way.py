@@ -36,6 +36,7 @@ PID_GAIN, PID_INTEGRAL_T, PID_DERIVATIVE_T = 2.0, 6.0, 0.002
 DT = 0.05
 WINDUP = 0.5 * F_MAX * PID_INTEGRAL_T / (DT * PID_GAIN)    # 33
 GOAL_RADIUS = 0.08
+ADVERSARIAL_OFFSET = 0.2    # adversarial start: each agent 0.2 from the side's spawn point (2 r = 0.32 < 0.4 apart)
 FINAL_REWARD = 0.01
 NOISE = 0.03
 BAY_DEPTH = 0.45             # y (bay side up) of the yield point inside the bay (scripted expert, shaping)
@@ -154,6 +155,18 @@ class GiveWay(Sim):
 
     def _terminated(self) -> np.ndarray:
         return np.zeros(self.B, bool)
+
+    def adversarial_start(self, ids: np.ndarray) -> None:
+        """Both agents at the same end (left or right, drawn per episode), green (agent 1) strictly
+        left of blue (agent 0), ``ADVERSARIAL_OFFSET`` from that end's spawn point, with VMAS's
+        +-0.02 spawn noise."""
+        side = np.where(self.rng.random(len(ids)) < 0.5, -1.0, 1.0)
+        noise = self.rng.uniform(-0.02, 0.02, (len(ids), 2, 2))
+        centre = 2.0 * side
+        green = np.stack([centre - ADVERSARIAL_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 1]
+        blue = np.stack([centre + ADVERSARIAL_OFFSET, np.zeros_like(centre)], axis=1) + noise[:, 0]
+        self.place(0, blue, velocity=(0.0, 0.0), ids=ids)
+        self.place(1, green, velocity=(0.0, 0.0), ids=ids)
 
     def success(self, result) -> np.ndarray:
         """Both agents within ``GOAL_RADIUS`` of their goals at the same step (the env's final-reward

@@ -127,5 +127,11 @@ class Navigation(Sim):
         hits = ((rel * rel).sum(-1) <= touch).reshape(self.B, self.n_agents, self.n_agents - 1).sum(axis=2)
         return shaping + final + COLLISION_PENALTY * hits
 
+    def adversarial_start(self, ids: np.ndarray) -> None:
+        """Agent i starts at rest on goal (i + 1) mod n: a head-on swap for 2 agents, a cyclic one for 3/4."""
+        goals = self.goals()[ids]
+        for i in range(self.n_agents):
+            self.place(i, goals[:, (i + 1) % self.n_agents], velocity=(0.0, 0.0), ids=ids)
+
     def _terminated(self) -> np.ndarray:
         return (self.prev_dist < DONE_RADIUS).all(axis=1)     # _reward has just set the distances

@@ -376,6 +376,12 @@ class TwoDoor(Sim):
     def _terminated(self) -> np.ndarray:
         return self.outcome != 0
 
+    def adversarial_start(self, ids: np.ndarray) -> None:
+        """Agents spawn at random in the left room as usual; the red door starts open, blue closed."""
+        red, blue = self.door_names            # doors are ordered (red, blue) by colour
+        self.set_door(red, True, ids)
+        self.set_door(blue, False, ids)
+
     def success(self, result) -> np.ndarray:
         """The outcome flag: blue opened while red was open (``outcome == 1``)."""
         return np.asarray(self.outcome == 1)
