@@ -32,6 +32,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from icwm_mj.envs.navigation import LIDAR_RANGE
 from icwm_mj.evaluation import ablation as abl
 from icwm_mj.evaluation import error_density as ed
 from icwm_mj.evaluation import layout_shift as ls
@@ -342,7 +343,7 @@ def error_density(ctx) -> dict:
     if panels:
         row_labels = list(dict.fromkeys(k[0] for k in panels))
         col_labels = list(dict.fromkeys(k[1] for k in panels))
-        lidar = ed.NAVIGATION_LIDAR_RANGE if ctx.env == "navigation" else None
+        lidar = LIDAR_RANGE if ctx.env == "navigation" else None
         fig = error_density_figure(ctx.figures_dir / "error-density.png", layout, panels, res, row_labels, col_labels,
                                    title=f"{ctx.env}: per-cell error of the frozen models on the grid probes",
                                    lidar_range=lidar)

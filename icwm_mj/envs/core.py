@@ -165,6 +165,14 @@ class Sim:
         termination."""
         return np.asarray(result.terminated, bool)
 
+    @classmethod
+    def interaction_zone(cls, layout: Layout, centres: np.ndarray,
+                         pin_position: np.ndarray | None = None) -> np.ndarray:
+        """``(k,)`` bool: which of the cell ``centres`` lie in the env's a-priori interaction zone
+        (where agents must interact; :mod:`icwm_mj.evaluation.error_density`). ``pin_position``: the
+        pinned agent of a grid probe. An env without one does not override this."""
+        raise ValueError(f"layout: no interaction zone defined for env {layout.env!r}")
+
     def adversarial_start(self, ids: np.ndarray) -> None:
         """Put the freshly reset worlds ``ids`` into the env's adversarial start state (the paper's
         Appendix "Evaluation Dataset Configuration"; :func:`icwm_mj.collect.adversarial_start`).

@@ -49,6 +49,24 @@ def bay_frame(layout) -> tuple[float, float]:
     return 0.5 * (bay.lo[0] + bay.hi[0]), (1.0 if bay.lo[1] > 0 else -1.0)
 
 
+def bay_regions(layout, centres: np.ndarray) -> np.ndarray:
+    """``(k,)`` labels ``"notch"``, ``"connector"`` or ``"wall"`` of cell centres.
+
+    notch: the swept agent's disc does not fit in the corridor (``rooms[0]``), i.e. it sits in the
+    bay; connector: a corridor cell whose disc overlaps the bay's x-extent (the bay's mouth);
+    wall: every other corridor cell (the straight stretch).
+    """
+    if layout.env != "give_way" or len(layout.rooms) < 2:
+        raise ValueError(f"layout: give_way regions need a give_way layout with a bay, got {layout.env!r}")
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    corridor, bay = layout.rooms[0], layout.rooms[1]
+    r = layout.agent_radius
+    tol = 1e-9
+    in_corridor = (np.abs(c[:, 1] - corridor.center[1]) <= corridor.half[1] - r + tol)
+    mouth = np.abs(c[:, 0] - bay.center[0]) <= bay.half[0] + r
+    return np.where(~in_corridor, "notch", np.where(mouth, "connector", "wall"))
+
+
 class GiveWay(Sim):
     name = "give_way"
     obs_modes = settings_for(name).obs_modes            # the env's record (icwm_mj.settings)
@@ -155,6 +173,11 @@ class GiveWay(Sim):
 
     def _terminated(self) -> np.ndarray:
         return np.zeros(self.B, bool)
+
+    @classmethod
+    def interaction_zone(cls, layout, centres: np.ndarray, pin_position: np.ndarray | None = None) -> np.ndarray:
+        """The bay: the cells where the swept agent's disc does not fit in the corridor."""
+        return bay_regions(layout, centres) == "notch"
 
     def adversarial_start(self, ids: np.ndarray) -> None:
         """Both agents at the same end (left or right, drawn per episode), green (agent 1) strictly

@@ -127,6 +127,14 @@ class Navigation(Sim):
         hits = ((rel * rel).sum(-1) <= touch).reshape(self.B, self.n_agents, self.n_agents - 1).sum(axis=2)
         return shaping + final + COLLISION_PENALTY * hits
 
+    @classmethod
+    def interaction_zone(cls, layout, centres: np.ndarray, pin_position: np.ndarray | None = None) -> np.ndarray:
+        """The pinned agent's lidar disc (``LIDAR_RANGE`` around ``pin_position``)."""
+        if pin_position is None:
+            raise ValueError("pin_position: navigation's zone is the pinned agent's lidar disc")
+        c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        return np.hypot(*(c - np.asarray(pin_position, dtype=np.float64)).T) <= LIDAR_RANGE
+
     def adversarial_start(self, ids: np.ndarray) -> None:
         """Agent i starts at rest on goal (i + 1) mod n: a head-on swap for 2 agents, a cyclic one for 3/4."""
         goals = self.goals()[ids]

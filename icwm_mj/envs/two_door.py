@@ -376,6 +376,17 @@ class TwoDoor(Sim):
     def _terminated(self) -> np.ndarray:
         return self.outcome != 0
 
+    @classmethod
+    def interaction_zone(cls, layout, centres: np.ndarray, pin_position: np.ndarray | None = None) -> np.ndarray:
+        """The corridor by the closed door(s): cells within one cell (Chebyshev) of a door closed at
+        the start, on either side."""
+        c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        zone = np.zeros(len(c), bool)
+        for d in (d for d in layout.doors if not d.initially_open):
+            w = max(d.hi[0] - d.lo[0], d.hi[1] - d.lo[1])   # one cell: the door's length
+            zone |= (np.abs(c[:, 0] - d.center[0]) <= 1.5 * w) & (np.abs(c[:, 1] - d.center[1]) <= 1.5 * w)
+        return zone
+
     def adversarial_start(self, ids: np.ndarray) -> None:
         """Agents spawn at random in the left room as usual; the red door starts open, blue closed."""
         red, blue = self.door_names            # doors are ordered (red, blue) by colour

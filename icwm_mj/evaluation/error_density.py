@@ -37,8 +37,6 @@ from icwm_mj.evaluation.metrics import (
 from icwm_mj.scenes.layout import Layout
 
 DYNAMIC_TAGS = ("position", "velocity")
-NAVIGATION_LIDAR_RANGE = 0.35
-"""VMAS navigation's lidar range (m), the radius of navigation's interaction zone."""
 
 
 @dataclass(frozen=True)
@@ -119,46 +117,26 @@ def cell_errors(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dims: S
 
 # ---- the a-priori interaction zone --------------------------------------------------------------
 def give_way_regions(layout: Layout, centres: np.ndarray) -> np.ndarray:
-    """``(k,)`` labels ``"notch"``, ``"connector"`` or ``"wall"`` of give_way cells.
+    """``(k,)`` labels ``"notch"``, ``"connector"`` or ``"wall"`` of give_way cells
+    (:func:`icwm_mj.envs.give_way.bay_regions`)."""
+    from icwm_mj.envs.give_way import bay_regions
 
-    notch: the swept agent's disc does not fit in the corridor (``rooms[0]``), i.e. it sits in the
-    bay; connector: a corridor cell whose disc overlaps the bay's x-extent (the bay's mouth);
-    wall: every other corridor cell (the straight stretch).
-    """
-    if layout.env != "give_way" or len(layout.rooms) < 2:
-        raise MetricInputError(f"layout: give_way regions need a give_way layout with a bay, got {layout.env!r}")
-    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
-    corridor, bay = layout.rooms[0], layout.rooms[1]
-    r = layout.agent_radius
-    tol = 1e-9
-    in_corridor = (np.abs(c[:, 1] - corridor.center[1]) <= corridor.half[1] - r + tol)
-    mouth = np.abs(c[:, 0] - bay.center[0]) <= bay.half[0] + r
-    return np.where(~in_corridor, "notch", np.where(mouth, "connector", "wall"))
+    try:
+        return bay_regions(layout, centres)
+    except ValueError as e:
+        raise MetricInputError(str(e)) from e
 
 
-def interaction_zone(layout: Layout, centres: np.ndarray, pin_position: np.ndarray | None = None,
-                     lidar_range: float = NAVIGATION_LIDAR_RANGE) -> np.ndarray:
-    """``(k,)`` bool: which cells lie in the env's a-priori interaction zone.
+def interaction_zone(layout: Layout, centres: np.ndarray, pin_position: np.ndarray | None = None) -> np.ndarray:
+    """``(k,)`` bool: which cells lie in the env's a-priori interaction zone, as the env defines it
+    (``Sim.interaction_zone``): give_way the bay, navigation the pinned agent's lidar disc, two_door
+    the cells by a door closed at the start."""
+    from icwm_mj.settings import check_args
 
-    give_way: the bay (:func:`give_way_regions` ``== "notch"``); navigation: within ``lidar_range``
-    of the pinned agent; two_door: the corridor by the closed door(s), the cells within one cell
-    (Chebyshev) of a door closed at the start, on either side.
-    """
-    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
-    if layout.env == "give_way":
-        return give_way_regions(layout, c) == "notch"
-    if layout.env == "navigation":
-        if pin_position is None:
-            raise MetricInputError("pin_position: navigation's zone is the pinned agent's lidar disc")
-        return np.hypot(*(c - np.asarray(pin_position, dtype=np.float64)).T) <= lidar_range
-    if layout.env == "two_door":
-        closed = [d for d in layout.doors if not d.initially_open]
-        zone = np.zeros(len(c), bool)
-        for d in closed:
-            w = max(d.hi[0] - d.lo[0], d.hi[1] - d.lo[1])   # one cell: the door's length
-            zone |= (np.abs(c[:, 0] - d.center[0]) <= 1.5 * w) & (np.abs(c[:, 1] - d.center[1]) <= 1.5 * w)
-        return zone
-    raise MetricInputError(f"layout: no interaction zone defined for env {layout.env!r}")
+    try:
+        return check_args(layout.env).sim_class().interaction_zone(layout, centres, pin_position)
+    except ValueError as e:
+        raise MetricInputError(str(e)) from e
 
 
 @dataclass(frozen=True)

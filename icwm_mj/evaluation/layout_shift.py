@@ -6,8 +6,8 @@ source layout (:mod:`icwm_mj.evaluation.error_density`). This module computes
 * the generalization ratios ρ_dyn and ρ_pos (:func:`generalization_ratios`): the shifted layout's
   mean err over its mean err on the source layout, both averaged over the pinned-agent datasets;
 * the cell correspondence between a shifted grid and the source grid (:func:`match_cells`) through
-  the shift's inverse map (:data:`TO_SOURCE`), the per-cell surface Δ(x, y) = err_shifted -
-  err_source on shared cells and the cells with no source counterpart (novel cells);
+  the shift's inverse map (``Shift.to_source`` in :mod:`icwm_mj.scenes.shifts`), the per-cell
+  surface Δ(x, y) = err_shifted - err_source on shared cells and the cells with no source counterpart (novel cells);
 * the novel-cell analysis (:func:`novel_cell_summary`): median error on novel cells against the
   shared-cell median (Easy Give-Way's widened bay);
 * region summaries (:func:`region_medians`) and the velocity-channel split
@@ -25,41 +25,9 @@ import numpy as np
 from icwm_mj.evaluation.error_density import ErrorMap, give_way_regions
 from icwm_mj.evaluation.metrics import MetricInputError
 from icwm_mj.scenes.layout import Layout
+from icwm_mj.scenes.shifts import SHIFTS
 
 REGIONS = ("wall", "connector", "notch")
-
-
-def _mirror_give_way(source: Layout) -> Callable[[np.ndarray], np.ndarray]:
-    c = source.rooms[0].center[1]
-    return lambda p: np.c_[p[:, 0], 2 * c - p[:, 1]]
-
-
-def _mirror_two_door(source: Layout) -> Callable[[np.ndarray], np.ndarray]:
-    c = source.bounds.center[0]
-    return lambda p: np.c_[2 * c - p[:, 0], p[:, 1]]
-
-
-def _rotated(source: Layout) -> Callable[[np.ndarray], np.ndarray]:
-    cx, cy = source.bounds.center   # the shift turns +90 degrees about this centre; undo it
-    return lambda p: np.c_[cx + (p[:, 1] - cy), cy - (p[:, 0] - cx)]
-
-
-def _identity(source: Layout) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda p: np.asarray(p, dtype=np.float64)
-
-
-TO_SOURCE: dict[tuple[str, str], Callable[[Layout], Callable[[np.ndarray], np.ndarray]]] = {
-    ("give_way", "mirror"): _mirror_give_way,
-    ("give_way", "easy"): _identity,
-    ("two_door", "mirror"): _mirror_two_door,
-    ("two_door", "rotated"): _rotated,
-    ("two_door", "wrapped"): _identity,
-    ("two_door", "anti_causal"): _identity,
-    ("two_door", "stretched"): _identity,
-}
-"""(env, shift) -> (source layout -> map of shifted points to source points). Identity shifts keep
-coordinates: a shifted cell is shared when a source cell has the same centre (the stretched room's
-inserted rows and columns, Easy's widened throat, come out novel)."""
 
 
 # ---- ratios --------------------------------------------------------------------------------------
@@ -202,8 +170,12 @@ def velocity_split(err_vel_a: np.ndarray, err_vel_b: np.ndarray, regions: np.nda
 
 
 def to_source_map(env: str, shift: str, source: Layout) -> Callable[[np.ndarray], np.ndarray]:
-    """The map from shifted to source coordinates of a named shift (identity if unknown)."""
-    return TO_SOURCE.get((env, shift), _identity)(source)
+    """The map from shifted to source coordinates of a named shift (its ``Shift.to_source``;
+    identity for a name the env does not know)."""
+    known = SHIFTS.get(env, {}).get(shift)
+    if known is None:
+        return lambda p: np.asarray(p, dtype=np.float64)
+    return known.to_source(source)
 
 
 def region_labels(layout: Layout, centres: np.ndarray) -> np.ndarray:
@@ -213,7 +185,7 @@ def region_labels(layout: Layout, centres: np.ndarray) -> np.ndarray:
     return np.full(len(centres), "", dtype=object)
 
 
-__all__ = ["DeltaSurface", "NovelCellSummary", "REGIONS", "ShiftRatios", "TO_SOURCE", "delta_surface",
+__all__ = ["DeltaSurface", "NovelCellSummary", "REGIONS", "ShiftRatios", "delta_surface",
            "generalization_ratios", "match_cells", "novel_cell_summary", "region_labels", "region_medians",
            "to_source_map", "training_speed_by_region", "velocity_split"]
 

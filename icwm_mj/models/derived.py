@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from icwm_mj.envs.navigation import LIDAR_RANGE as NAVIGATION_LIDAR_RANGE
 from icwm_mj.envs.schema import MISSING
 from icwm_mj.envs.sensors import lidar, ray_directions
+from icwm_mj.scenes.defaults import default_layout
 
-NAVIGATION_AGENT_RADIUS = 0.1
-NAVIGATION_LIDAR_RANGE = 0.35
+NAVIGATION_AGENT_RADIUS = default_layout("navigation").agent_radius
 
 _REL = re.compile(r"^rel\.d([xy])$")
 _GOAL = re.compile(r"^agent(\d+)\.goal(\d+)\.d([xy])$")

@@ -31,6 +31,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from icwm_mj.scenes.defaults import TWO_DOOR_CELL
 from icwm_mj.scenes.layout import Door, Layout, LayoutError, Rect
 
@@ -216,14 +218,28 @@ def anti_causal(layout: Layout) -> Layout:
 
 
 # ---------------------------------------------------------------------- registry
+PointMap = Callable[[np.ndarray], np.ndarray]
+
+
+def _same_points(source: Layout) -> PointMap:
+    return lambda p: np.asarray(p, dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class Shift:
-    """A named layout transform of one env."""
+    """A named layout transform of one env.
+
+    ``to_source(source)`` maps points of the shifted layout back to the source layout's
+    coordinates (the layout-shift analysis pairs cells through it); shifts that keep coordinates
+    (stretched rows, Easy's widened throat, portals, door states) use the identity, so their
+    inserted cells come out novel.
+    """
 
     name: str
     env: str
     transform: Callable[[Layout], Layout]
     description: str
+    to_source: Callable[[Layout], PointMap] = _same_points
 
     def __call__(self, layout: Layout) -> Layout:
         if layout.env != self.env:
@@ -235,22 +251,37 @@ def _mirror_two_door(layout: Layout) -> Layout:
     return reflect(layout, "x")
 
 
+def _unmirror_two_door(source: Layout) -> PointMap:
+    c = source.bounds.center[0]
+    return lambda p: np.c_[2 * c - p[:, 0], p[:, 1]]
+
+
 def _mirror_give_way(layout: Layout) -> Layout:
     about = layout.rooms[0].center[1] if layout.rooms else None   # the corridor's centre line
     return reflect(layout, "y", about)
 
 
+def _unmirror_give_way(source: Layout) -> PointMap:
+    c = source.rooms[0].center[1]
+    return lambda p: np.c_[p[:, 0], 2 * c - p[:, 1]]
+
+
+def _unrotate(source: Layout) -> PointMap:
+    cx, cy = source.bounds.center   # the shift turns +90 degrees about this centre; undo it
+    return lambda p: np.c_[cx + (p[:, 1] - cy), cy - (p[:, 0] - cx)]
+
+
 SHIFTS: dict[str, dict[str, Shift]] = {
     "two_door": {s.name: s for s in (
         Shift("stretched", "two_door", stretched, "one column and four rows more: unseen coordinates"),
-        Shift("rotated", "two_door", rotate, "turned 90 degrees counter-clockwise"),
-        Shift("mirror", "two_door", _mirror_two_door, "reflected left-right"),
+        Shift("rotated", "two_door", rotate, "turned 90 degrees counter-clockwise", _unrotate),
+        Shift("mirror", "two_door", _mirror_two_door, "reflected left-right", _unmirror_two_door),
         Shift("wrapped", "two_door", wrapped, "room sides are portals; geometry identical"),
         Shift("anti_causal", "two_door", anti_causal, "blue open, red closed at the start"),
     )},
     "give_way": {s.name: s for s in (
         Shift("easy", "give_way", widen_bay, "bay widened five-fold along x (0.4 -> 2.0 m)"),
-        Shift("mirror", "give_way", _mirror_give_way, "bay below the corridor"),
+        Shift("mirror", "give_way", _mirror_give_way, "bay below the corridor", _unmirror_give_way),
     )},
 }
 
@@ -268,5 +299,5 @@ def apply_shifts(layout: Layout, names: Sequence[str]) -> Layout:
     return layout
 
 
-__all__ = ["SHIFTS", "Shift", "apply_shifts", "reflect", "rotate", "stretch", "stretched", "widen_bay",
+__all__ = ["SHIFTS", "PointMap", "Shift", "apply_shifts", "reflect", "rotate", "stretch", "stretched", "widen_bay",
            "wrapped", "anti_causal"]

@@ -117,3 +117,16 @@ def test_error_map_on_a_real_probe(give_way_probe):
     assert len(dynamic_dims(ds.schema)) == 8   # positions and velocities, not rel.*
     with pytest.raises(MetricInputError):
         grid.cell_of_rows(tr.n + 1)
+
+
+def test_each_env_defines_its_zone_on_its_sim_and_two_door_marks_the_closed_door():
+    from icwm_mj.envs.core import Sim
+    from icwm_mj.settings import SETTINGS, settings_for
+
+    for rec in (SETTINGS.values() if isinstance(SETTINGS, dict) else SETTINGS):
+        assert settings_for(rec.env).sim_class().interaction_zone.__func__ is not Sim.interaction_zone.__func__
+    lay = default_layout("two_door")
+    closed = [d for d in lay.doors if not d.initially_open]
+    far = np.array([[lay.bounds.lo[0] + 0.05, lay.bounds.lo[1] + 0.05]])
+    z = interaction_zone(lay, np.vstack([[d.center for d in closed], far]))
+    assert z[:-1].all() and not z[-1]

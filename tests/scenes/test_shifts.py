@@ -106,3 +106,22 @@ def test_bad_shifts_fail_with_the_field_named():
     with pytest.raises(LayoutError) as exc:
         apply_shifts(two_door(), ["wrapped", "wrapped"])
     assert exc.value.field == "transition"
+
+
+@pytest.mark.parametrize("env,name", [(e, n) for e in SHIFTS for n in SHIFTS[e]])
+def test_to_source_maps_the_shifted_doors_and_rooms_back_onto_the_source(env, name):
+    """Every shift's inverse point map sends the shifted layout's room centres (and doors) back to
+    the source's: exactly for the geometric shifts, trivially for the coordinate-keeping ones."""
+    src = two_door() if env == "two_door" else give_way()
+    shift = SHIFTS[env][name]
+    out = shift(src)
+    back = shift.to_source(src)
+    if name in ("mirror", "rotated"):
+        rooms = back(np.array([r.center for r in out.rooms], dtype=float))
+        assert np.allclose(np.sort(rooms, axis=0), np.sort([r.center for r in src.rooms], axis=0), atol=1e-9)
+        if src.doors:
+            doors = back(np.array([d.center for d in out.doors], dtype=float))
+            assert np.allclose(np.sort(doors, axis=0), np.sort([d.center for d in src.doors], axis=0), atol=1e-9)
+    p = np.array([[0.1, -0.2], [0.3, 0.05]])
+    if name not in ("mirror", "rotated"):
+        assert np.array_equal(back(p), p)
