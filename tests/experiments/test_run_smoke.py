@@ -1,4 +1,4 @@
-"""The smoke profile of every env end to end (slow: minutes each on 2 cores; ``pytest -m slow``)."""
+"""The smoke profile of every env end to end, in the default suite (≈ 20-30 s each on 2 cores)."""
 
 import pyarrow.parquet as pq
 import pytest
@@ -6,7 +6,6 @@ import pytest
 from experiments.run import main
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("env", ["give_way", "navigation", "two_door"])
 def test_smoke_profile(env, tmp_path, capsys):
     assert main(["--env", env, "--profile", "smoke", "--out", str(tmp_path), "--workers", "2", "--no-progress"]) == 0
