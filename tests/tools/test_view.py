@@ -15,8 +15,6 @@ from pathlib import Path
 
 import pytest
 
-from icwm_mj.collect.datasets import CollectSpec, collect_to
-from icwm_mj.experts import load_expert
 from icwm_mj.scenes.defaults import default_layout
 from icwm_mj.scenes.shifts import apply_shifts
 from icwm_mj.viz.replay import decode_recording, embedded_recording, read_recording
@@ -27,11 +25,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    path = tmp_path_factory.mktemp("view") / "navigation.arrow"
-    spec = CollectSpec("navigation", kind="biased_optimal", episodes=2, max_steps=15, batch=2)
-    collect_to(path, spec, load_expert("navigation", kind="scripted"), progress=False)
-    return path
+def dataset(scripted_episodes):
+    return scripted_episodes("navigation", episodes=2, max_steps=15, batch=2)
 
 
 def _listeners(port: int) -> list[str]:

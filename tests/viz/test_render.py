@@ -6,9 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from icwm_mj.collect.datasets import CollectSpec, collect_to
 from icwm_mj.envs.schema import MISSING
-from icwm_mj.experts import load_expert
 from icwm_mj.viz.render import EpisodeRenderer, RenderError, main, render_episode, scene_xml, write_video
 from icwm_mj.viz.replay import load_source
 
@@ -16,11 +14,8 @@ GREEN = np.array([0.20, 0.75, 0.35]) * 255     # agent1's colour (AGENT_COLORS[1
 
 
 @pytest.fixture(scope="module")
-def episode(tmp_path_factory):
-    path = tmp_path_factory.mktemp("render") / "two_door.arrow"
-    spec = CollectSpec("two_door", kind="biased_optimal", episodes=1, max_steps=30, batch=1)
-    collect_to(path, spec, load_expert("two_door", kind="scripted"), progress=False)
-    return path
+def episode(scripted_episodes):
+    return scripted_episodes("two_door", episodes=1, max_steps=30, batch=1)
 
 
 @pytest.fixture(scope="module")

@@ -32,11 +32,8 @@ FPS = 10.0
 
 
 @pytest.fixture(scope="module")
-def two_door(tmp_path_factory):
-    path = tmp_path_factory.mktemp("view") / "two_door.arrow"
-    spec = CollectSpec("two_door", kind="biased_optimal", episodes=2, max_steps=25, batch=2)
-    collect_to(path, spec, load_expert("two_door", kind="scripted"), progress=False)
-    return path
+def two_door(scripted_episodes):
+    return scripted_episodes("two_door", episodes=2, max_steps=25, batch=2)
 
 
 @pytest.fixture(scope="module")
