@@ -25,7 +25,7 @@ import numpy as np
 from icwm_mj.evaluation.error_density import ErrorMap, give_way_regions
 from icwm_mj.evaluation.metrics import MetricInputError
 from icwm_mj.scenes.layout import Layout
-from icwm_mj.scenes.shifts import SHIFTS
+from icwm_mj.scenes.shifts import SHIFTS, identity_map
 
 REGIONS = ("wall", "connector", "notch")
 
@@ -173,9 +173,7 @@ def to_source_map(env: str, shift: str, source: Layout) -> Callable[[np.ndarray]
     """The map from shifted to source coordinates of a named shift (its ``Shift.to_source``;
     identity for a name the env does not know)."""
     known = SHIFTS.get(env, {}).get(shift)
-    if known is None:
-        return lambda p: np.asarray(p, dtype=np.float64)
-    return known.to_source(source)
+    return (known.to_source if known is not None else identity_map)(source)
 
 
 def region_labels(layout: Layout, centres: np.ndarray) -> np.ndarray:

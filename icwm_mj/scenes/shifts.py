@@ -221,7 +221,7 @@ def anti_causal(layout: Layout) -> Layout:
 PointMap = Callable[[np.ndarray], np.ndarray]
 
 
-def _same_points(source: Layout) -> PointMap:
+def identity_map(source: Layout) -> PointMap:
     return lambda p: np.asarray(p, dtype=np.float64)
 
 
@@ -239,7 +239,7 @@ class Shift:
     env: str
     transform: Callable[[Layout], Layout]
     description: str
-    to_source: Callable[[Layout], PointMap] = _same_points
+    to_source: Callable[[Layout], PointMap] = identity_map
 
     def __call__(self, layout: Layout) -> Layout:
         if layout.env != self.env:
@@ -299,5 +299,5 @@ def apply_shifts(layout: Layout, names: Sequence[str]) -> Layout:
     return layout
 
 
-__all__ = ["SHIFTS", "PointMap", "Shift", "apply_shifts", "reflect", "rotate", "stretch", "stretched", "widen_bay",
-           "wrapped", "anti_causal"]
+__all__ = ["SHIFTS", "PointMap", "Shift", "identity_map", "apply_shifts", "reflect", "rotate", "stretch",
+           "stretched", "widen_bay", "wrapped", "anti_causal"]
