@@ -31,7 +31,7 @@ from .metrics import graph_metrics
 from .pcmci import lagged_pc, pcmciplus
 from .view import DiscoveryView, discovery_view, expand_mask
 
-__all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes",
+__all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes", "mask_scores",
            "graph_scores", "sigma_study", "spearman_table"]
 
 ALGORITHMS = ("pcmciplus", "pc")
@@ -152,15 +152,20 @@ def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
 
 
 def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
+    """:func:`mask_scores` of ``discovery``'s view mask (the discovery view is what graphs are
+    scored on)."""
+    return mask_scores(discovery.view_mask, truth, matrix=matrix)
+
+
+def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
     """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
-    AUROC and AP of ``discovery``'s view mask against ``truth``'s ``matrix`` (default
-    ``typical``) on the discovery view; plus ``true_edges`` and ``found_edges``, and (for a
+    AUROC and AP of the mask ``m`` (over the discovery view) against ``truth``'s ``matrix``
+    (default ``typical``); plus ``true_edges`` and ``found_edges``, and (for a
     :class:`~icwm_mj.envs.ground_truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
     ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
     act in some, but under half, of the states)."""
     from .metrics import auroc, average_precision
 
-    m = discovery.view_mask
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
     out = graph_metrics(m, true)
     out["true_edges"] = float(np.asarray(true, bool).sum())

@@ -171,14 +171,11 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
 
 def stage_score(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
     """Graph metrics of a discovery cell's view mask against a ground truth (``scores.json``)."""
-    from types import SimpleNamespace
-
-    from icwm_mj.discovery.study import graph_scores
+    from icwm_mj.discovery.study import mask_scores
 
     view_mask = load_cell_mask(inputs["discovery"], "view_mask.npz")
     truth = load_cell_truth(inputs["truth"])
-    # graph_scores reads only the discovery's view mask
-    scores = graph_scores(SimpleNamespace(view_mask=view_mask), truth, matrix=cell.config["matrix"])
+    scores = mask_scores(view_mask, truth, matrix=cell.config["matrix"])
     scores = {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in scores.items()}
     atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
     return {"graph_error": scores.get("normalized_spectral"), "shd": scores.get("shd")}
