@@ -52,6 +52,11 @@ class DiscoverySettings:
         max_conds_py: lagged parents of Y used as MCI conditions (paper: 3).
         max_conds_px: lagged parents of X used as MCI conditions (paper: 0).
         max_conds_dim: PC1's / PC's largest condition set (the paper's max_cond_parent_count).
+        heading: how a heading enters the discovery view: ``angle`` (the yaw, computed from
+            cos/sin and unwrapped) or ``components`` (the cos/sin columns);
+            :func:`icwm_mj.discovery.view.discovery_view`.
+        own_past: PCMCI+'s PC1 conditions every test X -> Y_t on Y_{t-1} too (our extension,
+            :func:`icwm_mj.discovery.pcmci.pcmciplus`; False is tigramite's PC1).
         missing_flag: the value marking masked entries.
         discretize: run on the discretized view (cells, heading quadrant, door states, action
             signs; G² needs discrete data).
@@ -73,6 +78,8 @@ class DiscoverySettings:
     max_conds_py: int | None = 3
     max_conds_px: int | None = 0
     max_conds_dim: int | None = 3
+    own_past: bool = False
+    heading: str = "angle"
     missing_flag: float = MISSING
     discretize: bool = False
     threshold_actions: tuple[str, ...] = ()
@@ -91,6 +98,8 @@ class DiscoverySettings:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"DiscoverySettings.{name}: must lie in (0, 1], got {v}")
+        if self.heading not in ("angle", "components"):
+            raise ValueError(f"DiscoverySettings.heading: expected 'angle' or 'components', got {self.heading!r}")
         if self.ci_test == "gsquared" and not self.discretize:
             raise ValueError("DiscoverySettings.ci_test: gsquared needs discretize=True (continuous state)")
 
@@ -231,12 +240,17 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
         obs_modes=("full", "partial"), agent_counts=(2, 3, 4), scene=SceneRules(agent_range=(2, 16)),
         mappo=MappoConfig(), bar=0.95, shaping="none",
         cardinality={(2, "full"): 315_700, (2, "partial"): 285_285, (3, None): 35_376, (4, None): 74_496},
-        probe_resolution=0.1),
+        probe_resolution=0.1,
+        # own_past (measured, README "Discovery"): σ = 0.99 SHD 4.2 -> 4.4, σ = 0.01 39.4 -> 37.4
+        discovery=DiscoverySettings(own_past=True)),
     EnvSettings(
         "give_way", sim="icwm_mj.envs.give_way:GiveWay", scripted="icwm_mj.experts.scripted:GiveWayScripted",
         obs_modes=("full", "noisy"), agent_counts=(2,), scene=SceneRules(goals="fixed"),
         mappo=MappoConfig(actor_cells=16, critic_cells=16), bar=0.90, shaping="bay",
-        cardinality={(2, None): 30_030}, cardinality_high={(2, None): 119_886}, probe_resolution=0.04),
+        cardinality={(2, None): 30_030}, cardinality_high={(2, None): 119_886}, probe_resolution=0.04,
+        # own_past (measured, README "Discovery"): finds ux -> x, which tigramite's PC1 drops in
+        # its unconditional test; σ = 0.99 SHD 3.6 -> 2.6, AUROC 0.954 -> 0.987
+        discovery=DiscoverySettings(own_past=True)),
     EnvSettings(
         "two_door", sim="icwm_mj.envs.two_door:TwoDoor", scripted="icwm_mj.experts.scripted:TwoDoorScripted",
         obs_modes=("full", "partial"), agent_counts=(2,),

@@ -186,7 +186,7 @@ class _Engine:
 
     # -- step 1: PC1 lagged-parent selection (tigramite run_pc_stable) ---------------------
     def pc1(self, link_assumptions, tau_min, tau_max, pc_alpha, max_conds_dim,
-            max_combinations):
+            max_combinations, own_past=False):
         N = self.N
         tau_min = max(1, tau_min)
         la = self.link_assumptions(link_assumptions, tau_min, tau_max, remove_contemp=True)
@@ -209,14 +209,14 @@ class _Engine:
             for j in sorted(active):
                 for par in parents[j]:
                     if la[j][par] != "-->":
-                        others = [p for p in parents[j] if p != par]
-                        specs.append((par, (j, 0), others[:conds_dim]))
+                        fixed, others = self._pc1_others(parents[j], par, j, own_past)
+                        specs.append((par, (j, 0), fixed + tuple(others[:conds_dim])))
             self.prefetch(specs)
             for j in sorted(active):
                 nonsig = []
                 for par in parents[j]:
-                    others = [p for p in parents[j] if p != par]
-                    for comb_index, z in enumerate(itertools.combinations(others, conds_dim)):
+                    fixed, others = self._pc1_others(parents[j], par, j, own_past)
+                    for comb_index, z in enumerate(fixed + c for c in itertools.combinations(others, conds_dim)):
                         if comb_index >= max_combinations:
                             break
                         if la[j][par] == "-->":
@@ -242,6 +242,16 @@ class _Engine:
             for (k, tau), v in val_dict[j].items():
                 val_matrix[k, j, abs(tau)] = v
         return parents, p_matrix, val_matrix
+
+    @staticmethod
+    def _pc1_others(parents: list, par, j: int, own_past: bool) -> tuple[tuple, list]:
+        """PC1's conditions for testing ``par -> j``: ``(always, candidates)``. With ``own_past``
+        Y's own lag-1 node, while it is still a candidate parent, is in every condition set of
+        the other parents (and is not counted in the set's size)."""
+        own = (j, -1)
+        if own_past and par != own and own in parents:
+            return (own,), [p for p in parents if p not in (par, own)]
+        return (), [p for p in parents if p != par]
 
     # -- adjacency helpers -----------------------------------------------------------------
     @staticmethod
@@ -610,8 +620,9 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
               var_names: Sequence[str] | None = None,
               contemp_collider_rule: str = "majority", conflict_resolution: bool = True,
               reset_lagged_links: bool = False, max_conds_px_lagged: int | None = None,
-              progress: bool = True) -> dict:
-    """PCMCI+ causal discovery, equal to tigramite's ``PCMCI.run_pcmciplus``.
+              own_past: bool = False, progress: bool = True) -> dict:
+    """PCMCI+ causal discovery, equal to tigramite's ``PCMCI.run_pcmciplus`` (with the default
+    ``own_past=False``).
 
     Parameters
     ----------
@@ -630,6 +641,13 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
     missing_flag : value marking missing entries; samples missing any node of a test are
         dropped from that test.
     var_names : N names (default X0..X{N-1}).
+    own_past : our extension, not in tigramite: PC1 conditions every test of a candidate
+        parent X -> Y_t on Y_{t-1} as well (while Y_{t-1} is itself a candidate). An input's
+        effect on a strongly autocorrelated Y (a position, which integrates its velocity) is
+        invisible in the unconditional test that PC1 starts with, so PC1 drops it before any
+        condition is tried; conditioning on Y's own past removes the autocorrelation first.
+        With only lagged links (tau_min >= 1) any set of lagged conditions is valid, so this
+        changes which conditions PC1 tries, not what the MCI step tests.
     progress : show a tqdm bar on stderr when a run takes longer than a second.
 
     Returns
@@ -653,7 +671,8 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
     try:
         la = eng.link_assumptions(link_assumptions, tau_min, tau_max)
         lagged_parents, p_matrix, val_matrix = eng.pc1(
-            link_assumptions, tau_min, tau_max, pc_alpha, max_conds_dim, max_combinations)
+            link_assumptions, tau_min, tau_max, pc_alpha, max_conds_dim, max_combinations,
+            own_past=bool(own_past))
         default_px = N * (tau_max - tau_min + 1)
         py = default_px if max_conds_py is None else max_conds_py
         px = default_px if max_conds_px is None else max_conds_px

@@ -74,7 +74,8 @@ def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: Discov
         return pcmciplus(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,
                          alpha_level=s.alpha_level, ci_test=s.ci_test, max_conds_dim=s.max_conds_dim,
                          max_conds_py=s.max_conds_py, max_conds_px=s.max_conds_px,
-                         missing_flag=s.missing_flag, var_names=names, progress=False)
+                         missing_flag=s.missing_flag, own_past=s.own_past, var_names=names,
+                         progress=False)
     if algorithm == "pc":
         res = lagged_pc(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,
                         ci_test=s.ci_test, max_conds_dim=s.max_conds_dim, missing_flag=s.missing_flag,
@@ -88,19 +89,14 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
                       algorithm: str = "pcmciplus", settings: DiscoverySettings) -> Discovery:
     """:func:`discover_dataset` on per-episode arrays whose columns are ``names`` (a superset of
     the view's variables; missing entries equal ``settings.missing_flag``)."""
-    pos = {n: k for k, n in enumerate(names)}
-    absent = [n for n in view.names if n not in pos]
-    if absent:
-        raise KeyError(f"episodes lack discovery-view columns {absent}")
-    cols = [pos[n] for n in view.names]
-    eps = [np.asarray(e, dtype=np.float64)[:, cols] for e in episodes]
+    eps = [view.columns(e, names, settings.missing_flag) for e in episodes]
     if settings.discretize:
         from .view import discretize
         eps = discretize(eps, view, cell=settings.cell, threshold_actions=settings.threshold_actions,
                          missing=settings.missing_flag)
     flat = np.concatenate(eps, axis=0)
     keep = []
-    for k in range(len(cols)):
+    for k in range(len(view.names)):
         v = flat[:, k]
         v = v[v != settings.missing_flag]
         if v.size and v.min() != v.max():
@@ -146,7 +142,7 @@ def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
         if env is None:
             raise ValueError("dataset.manifest: no 'env' field; pass settings explicitly")
         settings = settings_for(env).discovery
-    view = discovery_view(dataset.schema, dataset.action_schema)
+    view = discovery_view(dataset.schema, dataset.action_schema, heading=settings.heading)
     episodes, names = dataset.pcmci_episodes(terminal=True, missing=settings.missing_flag)
     return discover_episodes(episodes, names, view, algorithm=algorithm, settings=settings)
 

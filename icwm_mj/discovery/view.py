@@ -55,6 +55,8 @@ class DiscoveryView:
         static: state variables fixed by the layout.
         all_state: every state variable (the model's outputs), in schema order.
         tags: view variable -> its schema tag (``action`` for actions).
+        angles: view heading angle ``agent{i}.yaw`` -> its ``(cos, sin)`` state columns (the
+            angle is computed from them, unwrapped along each episode; see :meth:`columns`).
     """
 
     state_names: tuple[str, ...]
@@ -63,6 +65,7 @@ class DiscoveryView:
     static: tuple[str, ...]
     all_state: tuple[str, ...]
     tags: dict[str, str] = dataclasses.field(default_factory=dict)
+    angles: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -73,6 +76,27 @@ class DiscoveryView:
     def inputs(self) -> tuple[str, ...]:
         """Full model inputs: every state variable then every action component."""
         return self.all_state + self.action_names
+
+    def columns(self, episode: np.ndarray, names: Sequence[str], missing: float) -> np.ndarray:
+        """The view's columns (``names`` order) of one episode whose columns are ``names``: a
+        heading angle is ``atan2(sin, cos)`` unwrapped along the episode's observed steps (the
+        hinge angle up to a multiple of 2π), ``missing`` where its components are."""
+        pos = {n: k for k, n in enumerate(names)}
+        absent = [n for n in self.names if n not in pos and n not in self.angles]
+        absent += [c for n in self.angles for c in self.angles[n] if c not in pos]
+        if absent:
+            raise KeyError(f"episodes lack discovery-view columns {absent}")
+        ep = np.asarray(episode, dtype=np.float64)
+        out = np.empty((ep.shape[0], len(self.names)))
+        for k, n in enumerate(self.names):
+            if n not in self.angles:
+                out[:, k] = ep[:, pos[n]]
+                continue
+            c, s = ep[:, pos[self.angles[n][0]]], ep[:, pos[self.angles[n][1]]]
+            seen = (c != missing) & (s != missing)
+            out[:, k] = missing
+            out[seen, k] = np.unwrap(np.arctan2(s[seen], c[seen]))
+        return out
 
     def sources(self, name: str) -> tuple[str, ...]:
         """The view variables behind model variable ``name`` (itself for a view variable)."""
@@ -85,11 +109,29 @@ class DiscoveryView:
         raise KeyError(f"{name!r}: not a variable of this view's schemas")
 
 
-def discovery_view(schema: Schema, action_schema: Schema) -> DiscoveryView:
-    """The discovery view of an env's state and action schemas (see the module doc)."""
-    view, derived, static = [], {}, []
+def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "angle") -> DiscoveryView:
+    """The discovery view of an env's state and action schemas (see the module doc).
+
+    ``heading="angle"`` (default) puts an agent's heading into the view as its yaw angle
+    ``agent{i}.yaw`` (the hinge's physical state, computed from the ``.cos``/``.sin`` pair, which
+    become derived from it); ``"components"`` keeps the cos/sin columns themselves.
+    """
+    if heading not in ("angle", "components"):
+        raise ValueError(f"heading: expected 'angle' or 'components', got {heading!r}")
+    view, derived, static, angles = [], {}, [], {}
     positions = [v for v in schema if v.tag == "position" and v.dynamic and v.agent is not None]
+    names_all = set(schema.names)
     for v in schema:
+        head, _, comp = v.name.rpartition(".")
+        pair = (f"{head}.cos", f"{head}.sin")
+        if (heading == "angle" and v.dynamic and v.tag == "heading" and comp in ("cos", "sin")
+                and set(pair) <= names_all):
+            yaw = f"{head}.yaw"
+            if yaw not in angles:
+                angles[yaw] = pair
+                view.append(yaw)
+            derived[v.name] = (yaw,)
+            continue
         if not v.dynamic:
             static.append(v.name)
         elif v.tag in VIEW_TAGS:
@@ -112,9 +154,10 @@ def discovery_view(schema: Schema, action_schema: Schema) -> DiscoveryView:
         if missing or not src:
             raise ValueError(f"derived variable {d!r}: its sources {missing or src} are not in the view")
     tags = {v.name: v.tag for v in schema if v.name in names}
+    tags.update({yaw: "heading" for yaw in angles})
     tags.update({a: "action" for a in action_schema.names})
     return DiscoveryView(tuple(view), tuple(action_schema.names), derived, tuple(static),
-                         tuple(schema.names), tags)
+                         tuple(schema.names), tags, angles)
 
 
 def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: float,
@@ -136,6 +179,8 @@ def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: flo
         obs = flat[:, k][flat[:, k] != missing]
         if tag == "position":
             rules.append(lambda x: np.floor(x / cell))
+        elif tag == "heading" and name in view.angles:     # one of 8 directions
+            rules.append(lambda x: np.mod(np.round(x / (np.pi / 4)), 8))
         elif tag == "heading":
             rules.append(np.round)
         elif tag in ("velocity", "controller"):

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from icwm_mj.discovery.view import discovery_view
 from icwm_mj.envs.core import Sim
 from icwm_mj.envs.registry import make
 from icwm_mj.envs.schema import MISSING
@@ -48,7 +49,7 @@ from icwm_mj.io import atomic_write_text
 
 __all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
 
-VERSION = 2          # bump when the measurement changes (invalidates caches)
+VERSION = 3          # bump when the measurement changes (invalidates caches)
 TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
 STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
 """σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
@@ -173,6 +174,26 @@ class _MixtureStates:
             self.step(self.actions())
 
 
+def _with_angles(acted: np.ndarray, resp: np.ndarray, names_in: tuple[str, ...], names_out: tuple[str, ...],
+                 angles: dict[str, tuple[str, str]]):
+    """Add the discovery view's heading angles (``agent{i}.yaw`` -> its (cos, sin) pair) as inputs
+    (after the state inputs) and outputs (after the state outputs): an angle is its pair, so it
+    acts, or responds, in a state where either component does (``acted`` (rounds, n_in, B, n_out)
+    OR-ed, ``resp`` the larger component response)."""
+    n_s = len(names_out)
+    out_ix = [(names_out.index(c), names_out.index(s)) for c, s in angles.values()]
+    in_ix = [(names_in.index(c), names_in.index(s)) for c, s in angles.values()]
+    acted = np.concatenate([acted] + [(acted[..., c] | acted[..., s])[..., None] for c, s in out_ix], axis=3)
+    resp = np.concatenate([resp] + [np.fmax(resp[..., c], resp[..., s])[..., None] for c, s in out_ix], axis=3)
+    rows_a = [acted[:, c] | acted[:, s] for c, s in in_ix]
+    rows_r = [np.fmax(resp[:, c], resp[:, s]) for c, s in in_ix]
+    acted = np.concatenate([acted[:, :n_s], np.stack(rows_a, 1), acted[:, n_s:]], axis=1)
+    resp = np.concatenate([resp[:, :n_s], np.stack(rows_r, 1), resp[:, n_s:]], axis=1)
+    names_out = tuple(names_out) + tuple(angles)
+    names_in = names_out + tuple(names_in[n_s:])
+    return acted, resp, names_in, names_out
+
+
 def _cache_path(key: dict[str, Any]) -> Path:
     root = Path(os.environ.get("ICWM_CACHE", "data/cache")) / "ground_truth"
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
@@ -180,7 +201,7 @@ def _cache_path(key: dict[str, Any]) -> Path:
 
 
 def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = None, layout: Any = None,
-                       n_states: int = 1024, n_worlds: int = 256, rounds: int | None = None,
+                       n_states: int = 4096, n_worlds: int = 256, rounds: int | None = None,
                        warmup: int = 20, burnin: int = 60, delta: float = 1e-3, atol: float = 1e-9,
                        seed: int = 0, progress: bool = False, expert: Any = None,
                        sigmas: Sequence[float] = STATE_SIGMAS,
@@ -285,13 +306,18 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             # inputs or outputs without spread in the sample (set states) keep the atol rule only
             free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
             acted &= (resp * scale[None, :, None, :] >= resolution) | free[None, :, None, :]
+    names_out = sim.schema.names
+    angles = discovery_view(sim.schema, sim.action_schema).angles
+    if angles:
+        acted, resp, names_in, names_out = _with_angles(acted, resp, names_in, names_out, angles)
+        measured = ~np.isnan(resp)
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
     gain = np.where(acted, resp, 0.0).sum(axis=(0, 2)) / np.maximum(counts, 1)
     meta = {**key, "sampler": "sigma-mixture" if source is not None else
             getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL,
             "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist()}
-    graph = CausalGraph(names_in, sim.schema.names, counts, valid, n_worlds * rounds, meta)
+    graph = CausalGraph(names_in, names_out, counts, valid, n_worlds * rounds, meta)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         graph.save(path)

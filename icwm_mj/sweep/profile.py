@@ -82,7 +82,7 @@ class SweepProfile:
     eval_episodes: int = 50
     eval_max_steps: int = 0
     eval_batch: int = 50
-    truth_states: int = 1024
+    truth_states: int = 4096
     truth_worlds: int = 256
     algorithms: tuple[str, ...] = ALGORITHMS
     model_mask: str = "pcmciplus"

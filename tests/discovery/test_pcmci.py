@@ -178,9 +178,10 @@ def _oracle_class(links):
     return Oracle
 
 
-def test_oracle_recovers_true_graph():
+@pytest.mark.parametrize("own_past", [False, True])
+def test_oracle_recovers_true_graph(own_past):
     data = np.random.default_rng(0).normal(size=(60, 5))
-    res = ours(data, ci_test=_oracle_class(LINKS), pc_alpha=0.5)
+    res = ours(data, ci_test=_oracle_class(LINKS), pc_alpha=0.5, own_past=own_past)
     expected = np.full((5, 5, 2), "", dtype="<U3")
     for j, parents in LINKS.items():
         for i, tau in parents:
@@ -265,3 +266,28 @@ def test_lagged_parents_are_tigramites_pc1_parents_strongest_first(seed):
     assert res["lagged_parents"] == {j: list(ref[j]) for j in range(5)}
     assert any(res["lagged_parents"].values())
     assert all(tau < 0 for parents in res["lagged_parents"].values() for _, tau in parents)
+
+
+def test_own_past_finds_a_small_input_into_an_integrator():
+    """x integrates v and takes a small direct push from u (as a position does within a physics
+    step): u_{t-1} -> x_t is plain in the partial correlation given x_{t-1}, invisible in the
+    unconditional test PC1 starts with, so tigramite's PC1 drops it and ``own_past`` keeps it."""
+    rng = np.random.default_rng(0)
+    episodes = []
+    for _ in range(20):
+        u, x, v = rng.uniform(-1, 1, 500), np.zeros(500), np.zeros(500)
+        x[0] = rng.uniform(-2, 2)
+        for t in range(1, 500):
+            v[t] = 0.5 * v[t - 1] + 0.1 * u[t - 1] + 0.01 * rng.standard_normal()
+            x[t] = x[t - 1] + 0.05 * v[t - 1] + 0.002 * u[t - 1] + 1e-4 * rng.standard_normal()
+        episodes.append(np.column_stack([x, v, u]))
+    kw = dict(tau_min=1, tau_max=1, pc_alpha=0.1, ci_test="parcorr", max_conds_py=3, max_conds_px=0,
+              max_conds_dim=3, var_names=["x", "v", "u"], progress=False)
+    plain, own = pcmciplus(episodes, **kw), pcmciplus(episodes, own_past=True, **kw)
+    assert plain["p_matrix"][2, 0, 1] > 0.1 and abs(plain["val_matrix"][2, 0, 1]) < 0.05
+    assert own["p_matrix"][2, 0, 1] == 0.0 and own["val_matrix"][2, 0, 1] > 0.99
+    assert own["graph"][2, 0, 1] == "-->" and plain["graph"][2, 0, 1] == ""
+    # the links both find are the same, with the same MCI p-values
+    both = (plain["graph"][:, :, 1] == "-->") & (own["graph"][:, :, 1] == "-->")
+    assert both[0, 0] and both[1, 1] and both[2, 1]
+    assert np.allclose(plain["p_matrix"][:, :, 1][both], own["p_matrix"][:, :, 1][both], atol=1e-12)

@@ -23,6 +23,7 @@ def test_settings_are_the_papers_table():
         d = s.discovery
         assert (d.tau_min, d.tau_max, d.pc_alpha, d.alpha_level) == (1, 1, 0.1, 0.005), env
         assert (d.max_conds_py, d.max_conds_px, d.missing_flag) == (3, None if env == "two_door" else 0, -99.0), env
+        assert d.own_past == (env != "two_door"), env   # our PC1 extension, chosen by measurement
     with pytest.raises(ValueError, match="gsquared needs discretize"):
         DiscoverySettings(ci_test="gsquared")
     with pytest.raises(KeyError, match="known"):

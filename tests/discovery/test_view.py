@@ -29,7 +29,35 @@ def test_give_way_and_two_door_views():
     v = discovery_view(sim.schema, sim.action_schema)
     assert "door_red.state" in v.state_names and "agent1.vyaw" in v.state_names
     assert set(v.static) == {"door_red.x", "door_red.y", "door_blue.x", "door_blue.y"}
-    assert len(v.names) == 16 + 6
+    # the heading enters as its angle; cos/sin are derived from it
+    assert v.state_names[:6] == ("agent0.x", "agent0.y", "agent0.yaw", "agent0.vx", "agent0.vy", "agent0.vyaw")
+    assert v.angles == {"agent0.yaw": ("agent0.cos", "agent0.sin"), "agent1.yaw": ("agent1.cos", "agent1.sin")}
+    assert v.derived["agent1.sin"] == ("agent1.yaw",) and v.tags["agent0.yaw"] == "heading"
+    assert len(v.names) == 14 + 6
+    comp = discovery_view(sim.schema, sim.action_schema, heading="components")
+    assert len(comp.names) == 16 + 6 and "agent0.cos" in comp.state_names and comp.angles == {}
+    with pytest.raises(ValueError, match="heading"):
+        discovery_view(sim.schema, sim.action_schema, heading="quaternion")
+
+
+def test_heading_angle_column_is_unwrapped_along_the_episode():
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    names = sim.schema.names + sim.action_schema.names
+    yaw = np.linspace(2.5, 9.0, 40)                      # turns past pi twice
+    ep = np.zeros((40, len(names)))
+    ep[:, names.index("agent0.cos")], ep[:, names.index("agent0.sin")] = np.cos(yaw), np.sin(yaw)
+    ep[:, names.index("agent1.cos")] = 1.0
+    ep[5, names.index("agent1.cos")] = ep[5, names.index("agent1.sin")] = -99.0   # agent 1 masked
+    ep[:, names.index("agent0.x")] = np.arange(40)
+    cols = v.columns(ep, names, -99.0)
+    assert cols.shape == (40, len(v.names))
+    assert np.allclose(cols[:, v.names.index("agent0.yaw")], yaw)
+    a1 = cols[:, v.names.index("agent1.yaw")]
+    assert a1[5] == -99.0 and np.allclose(np.delete(a1, 5), 0.0)
+    assert np.array_equal(cols[:, v.names.index("agent0.x")], np.arange(40))
+    with pytest.raises(KeyError, match="agent0.sin"):
+        v.columns(ep[:, :3], names[:3], -99.0)
 
 
 def test_unknown_tag_and_missing_sources_are_named():
@@ -76,7 +104,16 @@ def test_static_variables_are_closed():
     full = expand_mask(m, v)
     k = full.inputs.index("door_red.x")
     assert (full.p_values[k] == 1).all() and (full.p_values[:, full.outputs.index("door_blue.y")] == 1).all()
-    assert full.binary.sum() == len(v.names) * len(v.state_names)
+    assert full.binary.sum() == (len(full.inputs) - 4) * (len(full.outputs) - 4)   # all but the 4 door positions
+    # cos/sin are derived from the heading angle: they carry its row and column
+    yaw, cos = v.names.index("agent0.yaw"), full.inputs.index("agent0.cos")
+    p[yaw] = 0.5
+    p[:, v.state_names.index("agent0.yaw")] = 0.25
+    full = expand_mask(LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1), v)
+    assert (full.p_values[cos, [full.outputs.index(o) for o in v.state_names if o in full.outputs]] == 0.5).all()
+    assert full.p_values[cos, full.outputs.index("agent0.sin")] == 0.25
+    assert (full.p_values[full.inputs.index("agent1.turn"), [full.outputs.index("agent0.cos"),
+                                                             full.outputs.index("agent0.sin")]] == 0.25).all()
 
 
 def test_discretized_two_door_view_is_minigrid_like():
@@ -91,7 +128,7 @@ def test_discretized_two_door_view_is_minigrid_like():
     ep[7, v.names.index("agent1.vx")] = -99.0
     (d,) = discretize([ep], v, cell=0.3, threshold_actions=("interact",))
     assert d[:, v.names.index("agent0.x")].max() == 13 and d[0, v.names.index("agent0.x")] == 0  # 13 x 0.3 m
-    assert set(np.unique(d[:, v.names.index("agent0.cos")])) <= {-1, 0, 1}
+    assert set(np.unique(d[:, v.names.index("agent0.yaw")])) <= set(range(8))      # 8 directions
     assert set(np.unique(d[:, v.names.index("agent0.interact")])) == {0, 1}
     assert set(np.unique(d[:, v.names.index("agent0.turn")])) == {0, 1, 2}
     vx = d[:, v.names.index("agent1.vx")]

@@ -67,7 +67,7 @@ import pytest  # noqa: E402
 def test_typical_graph_is_the_same_for_two_seeds(env):
     a = ground_truth_graph(env, seed=0, cache=False)
     b = ground_truth_graph(env, seed=1, cache=False)
-    assert a.n_samples >= 1024
+    assert a.n_samples >= 4096
     assert np.array_equal(a.typical, b.typical), [
         (a.inputs[i], a.outputs[j], a.fractions[i, j], b.fractions[i, j])
         for i, j in zip(*np.nonzero(a.typical != b.typical))]
@@ -77,6 +77,22 @@ def test_typical_graph_is_the_same_for_two_seeds(env):
     for i in range(a.meta["n_agents"]):
         assert {f"agent{i}.x", f"agent{i}.vx"} <= set(a.parents(f"agent{i}.x"))
         assert f"agent{i}.vx" in a.parents(f"agent{i}.vx")
+
+
+def test_heading_angle_acts_where_either_component_does():
+    g = ground_truth_graph("two_door", n_states=512, seed=0, cache=False)
+    assert g.outputs[-2:] == ("agent0.yaw", "agent1.yaw")
+    assert g.inputs[:len(g.outputs)] == g.outputs and g.inputs[-1] == "agent1.interact"
+    c, s, a = (g.inputs.index(f"agent0.{f}") for f in ("cos", "sin", "yaw"))
+    # as an input: an angle row is the per-state OR of its cos and sin rows
+    assert (g.counts[a] >= np.maximum(g.counts[c], g.counts[s])).all()
+    assert (g.counts[a] <= g.counts[c] + g.counts[s]).all()
+    oc, os_, oa = (g.outputs.index(f"agent0.{f}") for f in ("cos", "sin", "yaw"))
+    assert (g.counts[:, oa] >= np.maximum(g.counts[:, oc], g.counts[:, os_])).all()
+    # the heading integrates the yaw rate; the turn rate integrates the turn action
+    assert {"agent0.yaw", "agent0.vyaw"} <= set(g.parents("agent0.yaw"))
+    assert not {"agent0.x", "agent0.forward", "agent0.interact"} & set(g.parents("agent0.yaw", which="possible"))
+    assert "agent0.turn" in g.parents("agent0.vyaw") and "agent1.yaw" not in g.parents("agent0.yaw", which="possible")
 
 
 def test_fractions_roundtrip_and_restriction(tmp_path):
