@@ -19,7 +19,8 @@ Rows of (40, 300000) compare against the reference's per-test estimate for tigra
 the paper's settings (robust_parcorr, tau_min = tau_max = 1, pc_alpha 0.1, max_conds_py 3,
 max_conds_px 0, terminal frames kept with missing actions): ours at the paper's 315,700
 transitions on the 12-column discovery view and on all non-constant columns (the bar: <= 5 s
-per dataset, judged on CPU time, which the rows also report), and ours vs tigramite side by side
+per dataset, judged on CPU time, which the rows also report; once more on the view with
+navigation's default ``own_past``, which tigramite lacks), and ours vs tigramite side by side
 on its first 20 episodes (10,000 transitions). Peak RSS of these rows includes loading the dataset.
 """
 
@@ -137,8 +138,9 @@ def child(args) -> None:
     if args.child == "ours":
         sys.path.insert(0, str(ROOT))
         from icwm_mj.discovery import pcmciplus
+        own = dict(own_past=True) if case.get("own_past") else {}
         run = lambda: pcmciplus(data, tau_max=1, pc_alpha=0.1, ci_test=case["test"],  # noqa: E731
-                                missing_flag=flag, progress=False, **paper)
+                                missing_flag=flag, progress=False, **paper, **own)
     else:
         from tigramite import data_processing as pp
         from tigramite.independence_tests.parcorr import ParCorr
@@ -190,7 +192,8 @@ def label(case: dict) -> str:
     if case["kind"] == "navpaper":
         cols = "12 view cols" if case["view"] else "all non-const cols"
         size = f"{case['episodes']} episodes" if case.get("episodes") else "315,700 transitions"
-        return f"{case['test']} navigation paper settings, {cols}, {size}"
+        own = " + own_past (default)" if case.get("own_past") else ""
+        return f"{case['test']} navigation paper settings{own}, {cols}, {size}"
     return f"{case['test']} nav-2agent ({case['episodes']} episodes x 100, missing)"
 
 
@@ -228,6 +231,8 @@ def main() -> None:
         alone = [dict(kind="var", N=40, T=300000, test=t) for t in tests]
         alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
         alone += [dict(kind="navpaper", view=v, test="robust_parcorr") for v in (True, False)]
+        # navigation's default settings add own_past (PC1 conditions on Y's own past; not in tigramite)
+        alone.append(dict(kind="navpaper", view=True, test="robust_parcorr", own_past=True))
 
     if args.only_navigation_paper:
         side = [c for c in side if c["kind"] == "navpaper"]

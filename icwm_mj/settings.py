@@ -260,9 +260,10 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
                           entropy_coeff=0.001),
         binary_actions=(2,), bar=0.90, shaping="doors",
         cardinality={(2, None): 84_000}, cardinality_high={(2, None): 2_021_250}, probe_per_cell=200,
-        # max_conds_px unlimited (measured, README "Discovery": SHD 27 -> 21 at σ = 0.99 and
-        # 203 -> 102 at σ = 0.01 on paper-size data); robust_parcorr on the continuous view (G² on the
-        # discretized view: higher AUROC at σ = 0.99 but 2.5x the SHD, and PC with G² takes minutes)
+        # measured (README "Discovery", paper-size data, 5 seeds): the heading as its angle (SHD 20.8
+        # -> 11.2 at σ = 0.99, 106 -> 89 at σ = 0.01); max_conds_px unlimited (px 0: 15.6 / 153);
+        # own_past off (15.0 / 89.6); robust_parcorr on the continuous view (G² on the discretized
+        # view: higher AUROC at σ = 0.99 but 2.5x the SHD, and PC with G² takes minutes)
         discovery=DiscoverySettings(threshold_actions=("interact",), truth_resolution=0.5, max_conds_px=None)),
 )}
 

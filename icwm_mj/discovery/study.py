@@ -87,8 +87,9 @@ def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: Discov
 
 def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view: DiscoveryView, *,
                       algorithm: str = "pcmciplus", settings: DiscoverySettings) -> Discovery:
-    """:func:`discover_dataset` on per-episode arrays whose columns are ``names`` (a superset of
-    the view's variables; missing entries equal ``settings.missing_flag``)."""
+    """:func:`discover_dataset` on per-episode arrays whose columns are ``names`` (the view's
+    variables or, for a heading angle, its cos/sin pair; missing entries equal
+    ``settings.missing_flag``)."""
     eps = [view.columns(e, names, settings.missing_flag) for e in episodes]
     if settings.discretize:
         from .view import discretize

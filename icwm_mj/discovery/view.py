@@ -3,7 +3,13 @@ tags, and the way a mask over it extends to every model input and output.
 
 * **view** (discovered and scored): dynamic state variables tagged position, velocity, heading,
   door (door *states*; door positions are fixed by the layout) or controller (hidden controller
-  state that the dynamics carry, e.g. a PID integrator), plus every action component.
+  state that the dynamics carry, e.g. a PID integrator), plus every action component. A heading
+  given as a ``.cos``/``.sin`` pair enters as its angle ``agent{i}.yaw`` (the hinge's physical
+  state, unwrapped along each episode), and the pair is derived from it: the heading integrates
+  the yaw rate additively (yaw' = yaw + ω dt), while on the components the rotation is a product
+  (sin' = sin cos(ω dt) + cos sin(ω dt)): given sin, sin' depends on cos only through |cos| when
+  the turn rate is symmetric, so sin' is independent of cos given sin and no CI test can find
+  that edge (measured: README "Discovery").
 * **derived** (left out of discovery and scoring): exact functions of view variables and of
   layout constants. Their definitions, by tag:
 
