@@ -55,6 +55,11 @@ class DiscoverySettings:
         heading: how a heading enters the discovery view: ``angle`` (the yaw, computed from
             cos/sin and unwrapped) or ``components`` (the cos/sin columns);
             :func:`icwm_mj.discovery.view.discovery_view`.
+        noise, noise_seed: observation noise added before discovery to every continuous view
+            state column (position, velocity, heading, controller), N(0, (noise · sd)²) with the
+            column's sd, drawn from ``noise_seed``: the simulators are deterministic, and exactly
+            linear mechanisms (a yaw rate, an integrating position) break the CI tests otherwise
+            (``icwm_mj.discovery.study.discover_episodes``). 0 adds none.
         own_past: PCMCI+'s PC1 conditions every test X -> Y_t on Y_{t-1} too (our extension,
             :func:`icwm_mj.discovery.pcmci.pcmciplus`; False is tigramite's PC1).
         missing_flag: the value marking masked entries.
@@ -80,6 +85,8 @@ class DiscoverySettings:
     max_conds_dim: int | None = 3
     own_past: bool = False
     heading: str = "angle"
+    noise: float = 0.0
+    noise_seed: int = 0
     missing_flag: float = MISSING
     discretize: bool = False
     threshold_actions: tuple[str, ...] = ()
@@ -98,6 +105,8 @@ class DiscoverySettings:
             v = getattr(self, name)
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"DiscoverySettings.{name}: must lie in (0, 1], got {v}")
+        if not (isinstance(self.noise, (int, float)) and 0.0 <= self.noise < 1.0):
+            raise ValueError(f"DiscoverySettings.noise: must lie in [0, 1), got {self.noise!r}")
         if self.heading not in ("angle", "components"):
             raise ValueError(f"DiscoverySettings.heading: expected 'angle' or 'components', got {self.heading!r}")
         if self.ci_test == "gsquared" and not self.discretize:
@@ -241,16 +250,19 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
         mappo=MappoConfig(), bar=0.95, shaping="none",
         cardinality={(2, "full"): 315_700, (2, "partial"): 285_285, (3, None): 35_376, (4, None): 74_496},
         probe_resolution=0.1,
-        # own_past (measured, README "Discovery"): σ = 0.99 SHD 4.2 -> 4.4, σ = 0.01 39.4 -> 37.4
-        discovery=DiscoverySettings(own_past=True)),
+        # measured (README "Discovery", paper-size data, 5 seeds, PCMCI+ SHD at σ = 0.99 / 0.01):
+        # parcorr on 1%-sd observation noise 4.8 / 14.4 (robust_parcorr 4.4 / 37.4); own_past on
+        # (off: 5.8 / 23.2)
+        discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, own_past=True)),
     EnvSettings(
         "give_way", sim="icwm_mj.envs.give_way:GiveWay", scripted="icwm_mj.experts.scripted:GiveWayScripted",
         obs_modes=("full", "noisy"), agent_counts=(2,), scene=SceneRules(goals="fixed"),
         mappo=MappoConfig(actor_cells=16, critic_cells=16), bar=0.90, shaping="bay",
         cardinality={(2, None): 30_030}, cardinality_high={(2, None): 119_886}, probe_resolution=0.04,
-        # own_past (measured, README "Discovery"): finds ux -> x, which tigramite's PC1 drops in
-        # its unconditional test; σ = 0.99 SHD 3.6 -> 2.6, AUROC 0.954 -> 0.987
-        discovery=DiscoverySettings(own_past=True)),
+        # measured (README "Discovery", as above): parcorr on 1%-sd observation noise 2.6 / 36.4
+        # (robust_parcorr 3.2 / 51.4); own_past finds ux -> x, which tigramite's PC1 drops in its
+        # unconditional test (off: 3.6 / 46.0, AUROC 0.955 instead of 0.987)
+        discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, own_past=True)),
     EnvSettings(
         "two_door", sim="icwm_mj.envs.two_door:TwoDoor", scripted="icwm_mj.experts.scripted:TwoDoorScripted",
         obs_modes=("full", "partial"), agent_counts=(2,),
@@ -260,11 +272,13 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
                           entropy_coeff=0.001),
         binary_actions=(2,), bar=0.90, shaping="doors",
         cardinality={(2, None): 84_000}, cardinality_high={(2, None): 2_021_250}, probe_per_cell=200,
-        # measured (README "Discovery", paper-size data, 5 seeds): the heading as its angle (SHD 20.8
-        # -> 11.2 at σ = 0.99, 106 -> 89 at σ = 0.01); max_conds_px unlimited (px 0: 15.6 / 153);
-        # own_past off (15.0 / 89.6); robust_parcorr on the continuous view (G² on the discretized
-        # view: higher AUROC at σ = 0.99 but 2.5x the SHD, and PC with G² takes minutes)
-        discovery=DiscoverySettings(threshold_actions=("interact",), truth_resolution=0.5, max_conds_px=None)),
+        # measured (README "Discovery", as above): parcorr on 1%-sd observation noise 7.8 / 49.6
+        # (robust_parcorr 12.8 / 111.2); the heading as its angle (cos/sin: 17.2 / 108.8);
+        # max_conds_px unlimited (px 0: 15.6 / 93.2); own_past off (on: 12.2 / 46.2). G² on the
+        # discretized view: higher AUROC than robust_parcorr at σ = 0.99 but 2.5x the SHD, and PC
+        # with G² takes minutes
+        discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, threshold_actions=("interact",),
+                                    truth_resolution=0.5, max_conds_px=None)),
 )}
 
 

@@ -32,7 +32,7 @@ from .pcmci import lagged_pc, pcmciplus
 from .view import DiscoveryView, discovery_view, expand_mask
 
 __all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes", "mask_scores",
-           "graph_scores", "sigma_study", "spearman_table"]
+           "graph_scores", "observation_noise", "sigma_study", "spearman_table"]
 
 ALGORITHMS = ("pcmciplus", "pc")
 STUDY_SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
@@ -91,6 +91,8 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     variables or, for a heading angle, its cos/sin pair; missing entries equal
     ``settings.missing_flag``)."""
     eps = [view.columns(e, names, settings.missing_flag) for e in episodes]
+    if settings.noise and not settings.discretize:
+        eps = observation_noise(eps, view, settings.noise, settings.noise_seed, settings.missing_flag)
     if settings.discretize:
         from .view import discretize
         eps = discretize(eps, view, cell=settings.cell, threshold_actions=settings.threshold_actions,
@@ -120,6 +122,27 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     return Discovery(result=res, view_names=tuple(view.names), view_mask=view_mask,
                      mask=expand_mask(view_mask, view), seconds=seconds, algorithm=algorithm,
                      settings=settings, view=view)
+
+
+NOISY_TAGS = ("position", "velocity", "heading", "controller")
+
+
+def observation_noise(episodes: Sequence[np.ndarray], view: DiscoveryView, level: float, seed: int,
+                      missing: float) -> list[np.ndarray]:
+    """Copies of view-column ``episodes`` with N(0, (level · sd)²) added to every continuous
+    state column (tags :data:`NOISY_TAGS`; sd over its observed entries), ``missing`` entries
+    kept. Door states and actions stay exact."""
+    rng = np.random.default_rng(seed)
+    cols = [k for k, n in enumerate(view.names) if n in view.state_names and view.tags.get(n) in NOISY_TAGS]
+    flat = np.concatenate(list(episodes), axis=0)
+    sd = np.array([flat[flat[:, k] != missing, k].std() if (flat[:, k] != missing).any() else 0.0 for k in cols])
+    out = []
+    for e in episodes:
+        e = np.array(e, dtype=np.float64)
+        block = e[:, cols]
+        e[:, cols] = np.where(block != missing, block + rng.standard_normal(block.shape) * sd * level, block)
+        out.append(e)
+    return out
 
 
 def _mask(inputs: Sequence[str], outputs: Sequence[str], p: np.ndarray, s: DiscoverySettings) -> LaggedMask:

@@ -86,16 +86,17 @@ class DiscoveryView:
     def columns(self, episode: np.ndarray, names: Sequence[str], missing: float) -> np.ndarray:
         """The view's columns (``names`` order) of one episode whose columns are ``names``: a
         heading angle is ``atan2(sin, cos)`` unwrapped along the episode's observed steps (the
-        hinge angle up to a multiple of 2π), ``missing`` where its components are."""
+        hinge angle up to a multiple of 2π), ``missing`` where its components are; an angle
+        column already among ``names`` is taken as it is."""
         pos = {n: k for k, n in enumerate(names)}
         absent = [n for n in self.names if n not in pos and n not in self.angles]
-        absent += [c for n in self.angles for c in self.angles[n] if c not in pos]
+        absent += [c for n in self.angles if n not in pos for c in self.angles[n] if c not in pos]
         if absent:
             raise KeyError(f"episodes lack discovery-view columns {absent}")
         ep = np.asarray(episode, dtype=np.float64)
         out = np.empty((ep.shape[0], len(self.names)))
         for k, n in enumerate(self.names):
-            if n not in self.angles:
+            if n in pos:
                 out[:, k] = ep[:, pos[n]]
                 continue
             c, s = ep[:, pos[self.angles[n][0]]], ep[:, pos[self.angles[n][1]]]

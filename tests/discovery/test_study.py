@@ -24,6 +24,9 @@ def test_settings_are_the_papers_table():
         assert (d.tau_min, d.tau_max, d.pc_alpha, d.alpha_level) == (1, 1, 0.1, 0.005), env
         assert (d.max_conds_py, d.max_conds_px, d.missing_flag) == (3, None if env == "two_door" else 0, -99.0), env
         assert d.own_past == (env != "two_door"), env   # our PC1 extension, chosen by measurement
+        assert (d.ci_test, d.noise) == ("parcorr", 0.01), env  # determinism handled by measurement
+    paper = DiscoverySettings()                              # the class default is the paper's table
+    assert (paper.ci_test, paper.noise, paper.own_past, paper.max_conds_px) == ("robust_parcorr", 0.0, False, 0)
     with pytest.raises(ValueError, match="gsquared needs discretize"):
         DiscoverySettings(ci_test="gsquared")
     with pytest.raises(KeyError, match="known"):
@@ -97,3 +100,28 @@ def test_spearman_sign():
             for s in (0.01, 0.5, 0.99) for k in (0, 0.1)]
     sp = {r["metric"]: r for r in spearman_table(rows, metrics=("shd", "auroc"))}
     assert sp["shd"]["rho"] < -0.8 and sp["shd"]["p"] < 0.05 and sp["auroc"]["rho"] > 0.8
+
+
+def test_observation_noise_is_seeded_and_leaves_doors_actions_and_missing_alone():
+    from icwm_mj.discovery.study import observation_noise
+    from icwm_mj.discovery.view import discovery_view
+    from icwm_mj.envs.registry import make
+
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    rng = np.random.default_rng(0)
+    eps = [rng.uniform(-1, 1, (200, len(v.names))) for _ in range(3)]
+    eps[0][5, v.names.index("agent1.x")] = -99.0
+    a = observation_noise(eps, v, 0.01, seed=7, missing=-99.0)
+    b = observation_noise(eps, v, 0.01, seed=7, missing=-99.0)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))                      # seeded
+    assert a[0][5, v.names.index("agent1.x")] == -99.0
+    for name in ("door_red.state", "agent0.forward", "agent1.interact"):       # exact
+        k = v.names.index(name)
+        assert all(np.array_equal(x[:, k], e[:, k]) for x, e in zip(a, eps))
+    k = v.names.index("agent0.yaw")
+    d = np.concatenate([x[:, k] - e[:, k] for x, e in zip(a, eps)])
+    assert 0.003 < d.std() < 0.0075          # 1% of the column's sd (uniform on [-1, 1]: 0.577)
+    assert not np.array_equal(eps[0], a[0]) and eps[0][5, v.names.index("agent1.x")] == -99.0  # input untouched
+    with pytest.raises(ValueError, match="noise"):
+        DiscoverySettings(noise=-0.1)

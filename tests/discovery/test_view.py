@@ -56,6 +56,7 @@ def test_heading_angle_column_is_unwrapped_along_the_episode():
     a1 = cols[:, v.names.index("agent1.yaw")]
     assert a1[5] == -99.0 and np.allclose(np.delete(a1, 5), 0.0)
     assert np.array_equal(cols[:, v.names.index("agent0.x")], np.arange(40))
+    assert np.array_equal(v.columns(cols, v.names, -99.0), cols)          # a view array passes through
     with pytest.raises(KeyError, match="agent0.sin"):
         v.columns(ep[:, :3], names[:3], -99.0)
 
