@@ -20,7 +20,8 @@ the paper's settings (robust_parcorr, tau_min = tau_max = 1, pc_alpha 0.1, max_c
 max_conds_px 0, terminal frames kept with missing actions): ours at the paper's 315,700
 transitions on the 12-column discovery view and on all non-constant columns (the bar: <= 5 s
 per dataset, judged on CPU time, which the rows also report; once more on the view with
-navigation's default ``own_past``, which tigramite lacks), and ours vs tigramite side by side
+navigation's default settings, ParCorr with ``own_past``, which tigramite lacks), and ours vs
+tigramite side by side
 on its first 20 episodes (10,000 transitions). Peak RSS of these rows includes loading the dataset.
 """
 
@@ -192,7 +193,7 @@ def label(case: dict) -> str:
     if case["kind"] == "navpaper":
         cols = "12 view cols" if case["view"] else "all non-const cols"
         size = f"{case['episodes']} episodes" if case.get("episodes") else "315,700 transitions"
-        own = " + own_past (default)" if case.get("own_past") else ""
+        own = " + own_past (navigation's default)" if case.get("own_past") else ""
         return f"{case['test']} navigation paper settings{own}, {cols}, {size}"
     return f"{case['test']} nav-2agent ({case['episodes']} episodes x 100, missing)"
 
@@ -231,8 +232,9 @@ def main() -> None:
         alone = [dict(kind="var", N=40, T=300000, test=t) for t in tests]
         alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
         alone += [dict(kind="navpaper", view=v, test="robust_parcorr") for v in (True, False)]
-        # navigation's default settings add own_past (PC1 conditions on Y's own past; not in tigramite)
-        alone.append(dict(kind="navpaper", view=True, test="robust_parcorr", own_past=True))
+        # navigation's default settings: parcorr (on 1%-noise data: noise costs nothing here) and
+        # own_past (PC1 conditions on Y's own past; not in tigramite)
+        alone.append(dict(kind="navpaper", view=True, test="parcorr", own_past=True))
 
     if args.only_navigation_paper:
         side = [c for c in side if c["kind"] == "navpaper"]
