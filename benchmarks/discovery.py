@@ -139,9 +139,9 @@ def child(args) -> None:
     if args.child == "ours":
         sys.path.insert(0, str(ROOT))
         from icwm_mj.discovery import pcmciplus
-        own = dict(own_past=True) if case.get("own_past") else {}
         run = lambda: pcmciplus(data, tau_max=1, pc_alpha=0.1, ci_test=case["test"],  # noqa: E731
-                                missing_flag=flag, progress=False, **paper, **own)
+                                missing_flag=flag, own_past=bool(case.get("own_past")), progress=False,
+                                **paper)
     else:
         from tigramite import data_processing as pp
         from tigramite.independence_tests.parcorr import ParCorr
