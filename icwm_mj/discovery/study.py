@@ -219,13 +219,14 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     the discovery view against the ground truth of that observation mode. Returns one row per
     run (env, obs, sigma, seed, algorithm, seconds, transitions and the :func:`graph_scores`).
 
-    Rows are written to ``out/runs/*.json`` as they finish and reused on a rerun (resume);
-    datasets go to ``data_root`` (default ``data/discovery/ENV/PROFILE``).
+    Rows are written to ``out/runs/*.json`` as they finish and reused on a rerun (resume) when
+    they were made with the same settings and ground-truth version; datasets go to ``data_root``
+    (default ``data/discovery/ENV/PROFILE``).
     """
     from tqdm.auto import tqdm
 
     from icwm_mj.collect.datasets import PROFILES, CollectSpec, collect, collect_to
-    from icwm_mj.envs.ground_truth import ground_truth_graph
+    from icwm_mj.envs.ground_truth import VERSION, ground_truth_graph
     from icwm_mj.experts import load_expert
 
     prof = PROFILES[profile]
@@ -235,6 +236,12 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     out = Path(out) if out is not None else None
     root = Path(data_root) if data_root is not None else Path("data/discovery") / env / profile
     s = settings if settings is not None else record.discovery
+    made_with = json.loads(json.dumps({"settings": dataclasses.asdict(s), "truth_version": VERSION}))
+
+    def stored(path: Path) -> dict[str, Any] | None:
+        row = json.loads(path.read_text()) if path.exists() else None
+        return row if row is not None and all(row.get(k) == v for k, v in made_with.items()) else None
+
     rows: list[dict[str, Any]] = []
     # seeds outermost: an interrupted study still covers every σ and observation mode
     cells = [(o, sg, sd) for sd in seeds for o in modes for sg in sigmas]
@@ -242,10 +249,11 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     truths, experts = {}, {}
     for obs, sigma, seed in cells:
         paths = {a: _row_path(out, obs, sigma, seed, a) for a in algorithms} if out is not None else {}
-        todo = [a for a in algorithms if not (paths and paths[a].exists())]
+        done = {a: stored(paths[a]) for a in paths}
+        todo = [a for a in algorithms if done.get(a) is None]
         for a in algorithms:
             if a not in todo:
-                rows.append(json.loads(paths[a].read_text()))
+                rows.append(done[a])
                 bar.update()
         if not todo:
             continue
@@ -264,7 +272,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
                    "algorithm": a, "profile": profile, "transitions": int(ds.n_transitions),
                    "episodes": int(ds.n_episodes), "expert": ds.manifest.get("expert_id"),
                    "seconds": d.seconds, "dropped": d.result["dropped"],
-                   "settings": dataclasses.asdict(s), **graph_scores(d, truths[obs])}
+                   **made_with, **graph_scores(d, truths[obs])}
             if out is not None:
                 from icwm_mj.io import atomic_write_text
                 atomic_write_text(paths[a], json.dumps(row, indent=1, default=float))

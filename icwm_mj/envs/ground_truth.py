@@ -17,6 +17,10 @@ evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so contacts, door op
 goal approaches appear as often as the datasets show them; ``sampler(sim, rng)`` replaces that
 with set states and uniform actions.
 
+The discovery view's heading angles (two_door's ``agent{i}.yaw`` = atan2(sin, cos)) are inputs
+and outputs of their own: intervened by rotating the yaw joint by ``delta``, their response the
+wrapped change of the angle, their spread the circular sd.
+
 Variables without a physical counterpart of their own (lidar rays, relative separation) are
 functions of positions: intervening on the observation alone changes nothing, so they have no
 outgoing edges. Under ``partial`` observation an input that is MISSING at t, or an output MISSING
@@ -39,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.stats import circstd
 from tqdm.auto import tqdm
 
 from icwm_mj.discovery.view import discovery_view
@@ -49,7 +54,7 @@ from icwm_mj.io import atomic_write_text
 
 __all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
 
-VERSION = 3          # bump when the measurement changes (invalidates caches)
+VERSION = 4          # bump when the measurement changes (invalidates caches)
 TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
 STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
 """σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
@@ -174,26 +179,6 @@ class _MixtureStates:
             self.step(self.actions())
 
 
-def _with_angles(acted: np.ndarray, resp: np.ndarray, names_in: tuple[str, ...], names_out: tuple[str, ...],
-                 angles: dict[str, tuple[str, str]]):
-    """Add the discovery view's heading angles (``agent{i}.yaw`` -> its (cos, sin) pair) as inputs
-    (after the state inputs) and outputs (after the state outputs): an angle is its pair, so it
-    acts, or responds, in a state where either component does (``acted`` (rounds, n_in, B, n_out)
-    OR-ed, ``resp`` the larger component response)."""
-    n_s = len(names_out)
-    out_ix = [(names_out.index(c), names_out.index(s)) for c, s in angles.values()]
-    in_ix = [(names_in.index(c), names_in.index(s)) for c, s in angles.values()]
-    acted = np.concatenate([acted] + [(acted[..., c] | acted[..., s])[..., None] for c, s in out_ix], axis=3)
-    resp = np.concatenate([resp] + [np.fmax(resp[..., c], resp[..., s])[..., None] for c, s in out_ix], axis=3)
-    rows_a = [acted[:, c] | acted[:, s] for c, s in in_ix]
-    rows_r = [np.fmax(resp[:, c], resp[:, s]) for c, s in in_ix]
-    acted = np.concatenate([acted[:, :n_s], np.stack(rows_a, 1), acted[:, n_s:]], axis=1)
-    resp = np.concatenate([resp[:, :n_s], np.stack(rows_r, 1), resp[:, n_s:]], axis=1)
-    names_out = tuple(names_out) + tuple(angles)
-    names_in = names_out + tuple(names_in[n_s:])
-    return acted, resp, names_in, names_out
-
-
 def _cache_path(key: dict[str, Any]) -> Path:
     root = Path(os.environ.get("ICWM_CACHE", "data/cache")) / "ground_truth"
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
@@ -239,11 +224,31 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
         except (ValueError, KeyError, json.JSONDecodeError):
             pass
     rng = np.random.default_rng(seed + 1)
-    names_in = sim.schema.names + sim.action_schema.names
-    n_s, n_in = len(sim.schema), len(names_in)
+    # the discovery view's heading angles are measured as variables of their own: intervened by
+    # rotating the joint, their response the wrapped change of atan2(sin, cos)
+    angles = discovery_view(sim.schema, sim.action_schema).angles
+    pairs = [(sim.schema.names.index(c), sim.schema.names.index(s)) for c, s in angles.values()]
+    n_raw = len(sim.schema)
+    names_out = sim.schema.names + tuple(angles)
+    names_in = names_out + sim.action_schema.names
+    n_s, n_in = len(names_out), len(names_in)
+    is_angle = np.arange(n_s) >= n_raw
+
+    def with_angles(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([x] + [np.arctan2(x[:, s], x[:, c])[:, None] for c, s in pairs], axis=1)
+
+    def change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        d = a - b
+        d[:, is_angle] = (d[:, is_angle] + np.pi) % (2 * np.pi) - np.pi
+        return d
+
+    def missing(state: np.ndarray) -> np.ndarray:
+        m = state == MISSING
+        return np.concatenate([m] + [m[:, c:c + 1] | m[:, s:s + 1] for c, s in pairs], axis=1)
+
     shape = (sim.B, sim.n_agents, sim.action_dim)
     thr_cols = {k for k, lab in enumerate(sim.action_labels) if lab in thresholds}
-    switched = np.array([k < n_s and sim.schema.vars[k].tag == "door" for k in range(n_in)])
+    switched = np.array([k < n_raw and sim.schema.vars[k].tag == "door" for k in range(n_in)])
     for k in range(n_s, n_in):
         switched[k] = (k - n_s) % sim.action_dim in thr_cols
     source = None
@@ -253,7 +258,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
 
     def next_state(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sim.step(u)
-        return sim.true_state(), sim.state() == MISSING
+        return with_angles(sim.true_state()), missing(sim.state())
 
     resp = np.zeros((rounds, n_in, sim.B, n_s))          # |out - base|, NaN where not measured
     before, after, acts = [], [], []
@@ -265,8 +270,8 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             source.roll(warmup)
             u = source.actions()
         snap = sim.get_state()
-        s0 = sim.true_state()
-        observed_in = np.concatenate([sim.state() != MISSING, np.ones((sim.B, n_in - n_s), bool)], axis=1)
+        s0 = with_angles(sim.true_state())
+        observed_in = np.concatenate([~missing(sim.state()), np.ones((sim.B, n_in - n_s), bool)], axis=1)
         base, missing_out = next_state(u)
         before.append(s0)
         after.append(base)
@@ -287,7 +292,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
                     u_k[:, a, c] = np.where(u[:, a, c] + delta <= 1.0, u[:, a, c] + delta, u[:, a, c] - delta)
             out, _ = next_state(u_k)
             measured = ~missing_out & observed_in[:, k:k + 1]
-            resp[r, k] = np.where(measured, np.abs(out - base), np.nan)
+            resp[r, k] = np.where(measured, np.abs(change(out, base)), np.nan)
         sim.set_state(snap)
         if source is None:
             sim.step(u)
@@ -295,9 +300,12 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             source.step(u)
     # standardised response: a one-sd change of a continuous input (|Δout| / δ · sd(in)), or the
     # switch of a discrete one (|Δout|), in units of the output's one-step change sd(s_{t+1} - s_t)
+    # (an angle's spread is its circular sd)
     s0, s1, ua = (np.concatenate(x) for x in (before, after, acts))
-    sd_in = np.concatenate([s0.std(axis=0), ua.std(axis=0)])
-    sd_step = (s1 - s0).std(axis=0)
+    sd_state = s0.std(axis=0)
+    sd_state[is_angle] = circstd(s0[:, is_angle], axis=0, low=-np.pi, high=np.pi)
+    sd_in = np.concatenate([sd_state, ua.std(axis=0)])
+    sd_step = change(s1, s0).std(axis=0)
     scale = np.where(switched, 1.0, sd_in / delta)[:, None] / np.where(sd_step > 0, sd_step, np.inf)[None, :]
     with np.errstate(invalid="ignore", divide="ignore"):
         measured = ~np.isnan(resp)
@@ -306,11 +314,6 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             # inputs or outputs without spread in the sample (set states) keep the atol rule only
             free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
             acted &= (resp * scale[None, :, None, :] >= resolution) | free[None, :, None, :]
-    names_out = sim.schema.names
-    angles = discovery_view(sim.schema, sim.action_schema).angles
-    if angles:
-        acted, resp, names_in, names_out = _with_angles(acted, resp, names_in, names_out, angles)
-        measured = ~np.isnan(resp)
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
     gain = np.where(acted, resp, 0.0).sum(axis=(0, 2)) / np.maximum(counts, 1)

@@ -175,16 +175,19 @@ class TwoDoor(Sim):
         return self.qpos[:, self._yq]
 
     def intervene(self, var: str, delta: float, ids: Any = None) -> bool:
-        """Ground-truth perturbations: ``.cos``/``.sin`` rotate the yaw joint so that component
-        moves by ``delta`` (the other follows on the unit circle), ``.vyaw`` the yaw rate,
+        """Ground-truth perturbations: ``.yaw`` rotates the yaw joint by ``delta`` (the discovery
+        view's heading angle), ``.cos``/``.sin`` rotate it so that component moves by ``delta``
+        (the other follows on the unit circle), ``.vyaw`` the yaw rate,
         ``door_{c}.state`` toggles the door for any non-zero ``delta`` (a door is 0 or 1 at every
         step, so a perturbation of it is a flip); door positions are fixed by the layout (False)."""
         head, _, f = var.partition(".")
         ids = self._ids(ids)
-        if head.startswith("agent") and f in ("cos", "sin", "vyaw"):
+        if head.startswith("agent") and f in ("cos", "sin", "yaw", "vyaw"):
             i = int(head[5:])
             if f == "vyaw":
                 self.qvel[ids, self._yv[i]] += delta
+            elif f == "yaw":
+                self.qpos[ids, self._yq[i]] += delta
             else:
                 yaw = self.qpos[ids, self._yq[i]]
                 c, s = np.cos(yaw), np.sin(yaw)

@@ -90,6 +90,10 @@ def test_sigma_study_resumes_and_ranks(tmp_path):
     files[0].write_text(json.dumps(first))
     again = sigma_study("give_way", "smoke", **kw)
     assert 123.0 in [r["shd"] for r in again]
+    first["truth_version"] -= 1   # ... unless it was made against another ground truth (or settings)
+    files[0].write_text(json.dumps(first))
+    third = sigma_study("give_way", "smoke", **kw)
+    assert 123.0 not in [r["shd"] for r in third] and json.loads(files[0].read_text())["shd"] != 123.0
     sp = spearman_table(rows)
     assert {(r["obs"], r["algorithm"]) for r in sp} == {("full", "pc"), ("full", "pcmciplus")}
     assert all(np.isnan(r["rho"]) or -1 <= r["rho"] <= 1 for r in sp)

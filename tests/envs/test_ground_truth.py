@@ -79,20 +79,28 @@ def test_typical_graph_is_the_same_for_two_seeds(env):
         assert f"agent{i}.vx" in a.parents(f"agent{i}.vx")
 
 
-def test_heading_angle_acts_where_either_component_does():
+def test_heading_angle_is_measured_on_the_angle():
+    from icwm_mj.envs.two_door import DRAG, DT
     g = ground_truth_graph("two_door", n_states=512, seed=0, cache=False)
     assert g.outputs[-2:] == ("agent0.yaw", "agent1.yaw")
     assert g.inputs[:len(g.outputs)] == g.outputs and g.inputs[-1] == "agent1.interact"
-    c, s, a = (g.inputs.index(f"agent0.{f}") for f in ("cos", "sin", "yaw"))
-    # as an input: an angle row is the per-state OR of its cos and sin rows
-    assert (g.counts[a] >= np.maximum(g.counts[c], g.counts[s])).all()
-    assert (g.counts[a] <= g.counts[c] + g.counts[s]).all()
-    oc, os_, oa = (g.outputs.index(f"agent0.{f}") for f in ("cos", "sin", "yaw"))
-    assert (g.counts[:, oa] >= np.maximum(g.counts[:, oc], g.counts[:, os_])).all()
-    # the heading integrates the yaw rate; the turn rate integrates the turn action
-    assert {"agent0.yaw", "agent0.vyaw"} <= set(g.parents("agent0.yaw"))
-    assert not {"agent0.x", "agent0.forward", "agent0.interact"} & set(g.parents("agent0.yaw", which="possible"))
-    assert "agent0.turn" in g.parents("agent0.vyaw") and "agent1.yaw" not in g.parents("agent0.yaw", which="possible")
+    i_w, i_a, o_a = g.inputs.index("agent0.vyaw"), g.inputs.index("agent0.yaw"), g.outputs.index("agent0.yaw")
+    # yaw' = yaw + DT (1 - DRAG) vyaw + ...: a yaw-rate shift of delta turns the heading by 0.075 delta
+    delta = g.meta["delta"]
+    assert np.isclose(g.meta["mean_response"][i_w][o_a], DT * (1 - DRAG) * delta, rtol=1e-6)
+    assert np.isclose(g.meta["mean_response"][i_a][o_a], delta, rtol=1e-6)   # rotating the joint
+    # the angle's edges are the same for both agents (the old per-component OR gave turn -> yaw
+    # 0.09 for agent 0 and 0.82 for agent 1)
+    for i in (0, 1):
+        assert {f"agent{i}.yaw", f"agent{i}.vyaw"} <= set(g.parents(f"agent{i}.yaw"))
+        assert not {f"agent{i}.x", f"agent{i}.forward", f"agent{i}.interact", f"agent{i}.turn"} & set(
+            g.parents(f"agent{i}.yaw", which="possible"))
+        assert f"agent{i}.turn" in g.parents(f"agent{i}.vyaw")
+    assert "agent1.yaw" not in g.parents("agent0.yaw", which="possible")
+    # turn acts on the heading within the step (substeps), in every state, but by about 0.3-0.4 sd
+    # of its one-step change: under two_door's tolerance of 0.5 sd, over the general 0.1
+    fine = ground_truth_graph("two_door", n_states=512, seed=0, cache=False, resolution=0.1)
+    assert fine.fractions[fine.inputs.index("agent0.turn"), o_a] == 1.0
 
 
 def test_fractions_roundtrip_and_restriction(tmp_path):
