@@ -203,6 +203,10 @@ class RobustParCorr(ParCorr):
 
     name = "robust_parcorr"
 
+    def __init__(self, samples: LaggedSamples):
+        super().__init__(samples)
+        self._sorts: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
     def _build(self, rows: np.ndarray) -> SampleSet:
         n, k = rows.size, self.samples.n_nodes
         # The normal score of a sample depends only on its rank r: score = table[r - 1].
@@ -214,57 +218,56 @@ class RobustParCorr(ParCorr):
         gram = np.zeros((k, k))
         total = np.zeros(k)
         for start in range(0, n, _CHUNK):
-            b = table[ranks[start:start + _CHUNK] - 1]
+            b = table[ranks[:, start:start + _CHUNK].T - 1]
             gram += b.T @ b
             total += b.sum(axis=0)
         return SampleSet(n, const, _corr_from_gram(gram, total, n), None, None)
 
     def _ranks(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n, n_nodes) int32 ranks of every node over the sample set, and constancy flags.
+        """(n_nodes, n) int32 ranks of every node over the sample set, and constancy flags.
 
-        Without missing values each node's samples are the variable's whole series minus a
-        few boundary steps per episode, so one sort per variable suffices: the rank within
-        the window is the rank in the series minus the excluded values that are <= it.
+        A node's samples are its variable's series at distinct times, so one sort per variable
+        (kept across sample sets) suffices: the rank of a sample within the set is the number
+        of the set's times, in sorted order, up to the end of its tie group (a cumulative
+        count, no sort). Nodes with a missing sample here are never tested on this set.
         """
         smp = self.samples
         n, k = rows.size, smp.n_nodes
-        ranks = np.ones((n, k), dtype=np.int32)  # rank 1 for nodes never used here
+        ranks = np.ones((k, n), dtype=np.int32)  # rank 1 for nodes never used here
         const = np.zeros(k, dtype=bool)
-        if not smp.has_missing:
-            total_t = smp.values.shape[0]
-            for var in range(smp.n_vars):
-                x = smp.values[:, var]
-                r_all = _right_ranks(x)[0]
-                for lag in range(smp.n_lags):
-                    t = smp.ref[rows] - lag
-                    outside = np.ones(total_t, dtype=bool)
-                    outside[t] = False
-                    excluded = np.sort(x[outside])
-                    r = r_all[t] - np.searchsorted(excluded, x[t], side="right")
-                    col = smp.node(var, lag)
-                    ranks[:, col] = r
-                    const[col] = r.min() == n
-            return ranks, const
-        for col in range(k):
-            x = smp.column(col, rows)
-            if np.isnan(x).any():  # such a node is never tested on this sample set
-                continue
-            ranks[:, col], const[col] = _right_ranks(x)
+        absent = smp.patterns[np.unique(smp.row_pattern[rows])].any(axis=0)
+        t0 = smp.ref[rows]
+        inside = np.zeros(smp.values.shape[0], dtype=np.int32)
+        for var in range(smp.n_vars):
+            position, tie_end = self._sorted(var)
+            for lag in range(smp.n_lags):
+                col = smp.node(var, lag)
+                if absent[col]:
+                    continue
+                p = position[t0 - lag]
+                inside[:] = 0
+                inside[p] = 1
+                r = np.cumsum(inside, dtype=np.int32)[tie_end[p]]
+                ranks[col] = r
+                const[col] = r.min() == n
         return ranks, const
 
-
-def _right_ranks(x: np.ndarray) -> tuple[np.ndarray, bool]:
-    """1-based ranks with ties given the largest rank (= searchsorted(sort(x), x, 'right')),
-    which is what tigramite's ``np.interp(x, sort(x), linspace(1/n, 1, n))`` evaluates to;
-    also whether x is constant."""
-    order = np.argsort(x)
-    xs = x[order]
-    change = xs[1:] != xs[:-1]
-    ends = np.append(np.nonzero(change)[0], x.size - 1)      # last index of each tie group
-    group = np.concatenate(([0], np.cumsum(change)))
-    rank = np.empty(x.size, dtype=np.int64)
-    rank[order] = ends[group] + 1
-    return rank, ends.size == 1
+    def _sorted(self, var: int) -> tuple[np.ndarray, np.ndarray]:
+        """For variable ``var``'s series: each time's position in its sorted order, and for
+        each position the last position of its tie group (int32; cached when missing values
+        make several sample sets)."""
+        cache = self._sorts if self.samples.has_missing else {}
+        if var not in cache:
+            x = self.samples.values[:, var]
+            order = np.argsort(x)
+            xs = x[order]
+            change = np.append(xs[1:] != xs[:-1], True)      # NaNs: each its own group
+            ends = np.nonzero(change)[0].astype(np.int32)
+            tie_end = ends[np.concatenate(([0], np.cumsum(change[:-1])))]
+            position = np.empty(order.size, dtype=np.int32)
+            position[order] = np.arange(order.size, dtype=np.int32)
+            cache[var] = (position, tie_end)
+        return cache[var]
 
 
 def _partial_corr(corr: np.ndarray, idx: np.ndarray) -> np.ndarray:

@@ -188,16 +188,16 @@ class LaggedSamples:
             self.patterns = np.zeros((1, self.n_nodes), dtype=bool)
             self.row_pattern = np.zeros(n_ref, dtype=np.int64)
             return
+        # one code per time for its missing variables, then one per reference row for the
+        # codes of its lags: 1-D uniques instead of a row-wise unique over every node
         miss_var = np.isnan(self.values)
-        packed = []
-        for start in range(0, n_ref, 1 << 15):
-            t = self.ref[start:start + (1 << 15)]
-            m = np.concatenate([miss_var[t - lag] for lag in range(self.n_lags)], axis=1)
-            packed.append(np.packbits(m, axis=1))
-        packed = np.concatenate(packed, axis=0)
-        uniq, inverse = np.unique(packed, axis=0, return_inverse=True)
-        self.patterns = np.unpackbits(uniq, axis=1, count=self.n_nodes).astype(bool)
-        self.row_pattern = inverse.reshape(-1)
+        per_time = _row_codes(miss_var)
+        pattern = np.zeros(n_ref, dtype=np.int64)
+        for lag in range(self.n_lags):
+            pattern = _compress(pattern * (per_time.max() + 1) + per_time[self.ref - lag])
+        t = self.ref[np.unique(pattern, return_index=True)[1]]        # a row of each pattern
+        self.patterns = np.concatenate([miss_var[t - lag] for lag in range(self.n_lags)], axis=1)
+        self.row_pattern = pattern
 
     def valid_key(self, nodes: Sequence[int]) -> bytes:
         """Key of the sample set of a test on ``nodes``: which missingness patterns it keeps."""
@@ -212,3 +212,19 @@ class LaggedSamples:
             return np.arange(self.ref.size)
         keep = np.unpackbits(np.frombuffer(key, dtype=np.uint8), count=len(self.patterns))
         return np.nonzero(keep.astype(bool)[self.row_pattern])[0]
+
+
+def _compress(code: np.ndarray) -> np.ndarray:
+    """Codes renumbered 0..k-1 in sorted order (so that combining two stays within int64)."""
+    return np.unique(code, return_inverse=True)[1].reshape(-1)
+
+
+def _row_codes(m: np.ndarray) -> np.ndarray:
+    """(T,) int64 codes of the rows of a bool matrix (T, N): equal rows, equal codes."""
+    words = np.packbits(m, axis=1)
+    words = np.ascontiguousarray(np.pad(words, ((0, 0), (0, -words.shape[1] % 8)))).view(np.uint64)
+    code = np.zeros(m.shape[0], dtype=np.int64)
+    for w in range(words.shape[1]):
+        word = _compress(words[:, w])
+        code = _compress(code * (word.max() + 1) + word)
+    return code

@@ -5,7 +5,7 @@ import pytest
 from scipy import stats
 from tigramite import data_processing as pp
 
-from icwm_mj.discovery.ci_tests import GSquared, ParCorr, RobustParCorr, _right_ranks
+from icwm_mj.discovery.ci_tests import GSquared, ParCorr, RobustParCorr
 from icwm_mj.discovery.data import InsufficientSamplesError, LaggedSamples
 
 from ._helpers import TIGRAMITE_TESTS, var_process
@@ -94,10 +94,38 @@ def test_constant_node_on_the_sample_set_is_independent():
     assert ours.run(0, 1, [2]) == pytest.approx(ours.run(0, 1, []), abs=1e-12)
 
 
-def test_ranks_break_ties_like_tigramite():
-    rank, const = _right_ranks(np.array([1.0, 1.0, 2.0, 3.0]))
-    assert rank.tolist() == [2, 2, 3, 4] and not const       # u = .5, .5, .75, 1
-    assert _right_ranks(np.array([4.0, 4.0]))[1]
+@pytest.mark.parametrize("missing", [False, True])
+def test_ranks_break_ties_like_tigramite(missing):
+    """Normal scores use rank / n with ties given the largest rank (tigramite's np.interp over
+    the sorted values): the ranks of every node on every sample set equal
+    rankdata(method="max"), across episodes, lags and missing values, and tests on heavily
+    tied data match tigramite's."""
+    rng = np.random.default_rng(5)
+    data = rng.integers(0, 4, (900, 3)).astype(float)
+    data[:, 1] += 0.5 * data[:, 0]
+    if missing:
+        data[rng.uniform(size=data.shape) < 0.05] = -99.0
+    flag = -99.0 if missing else None
+    samples = _samples([data[:300], data[300:650], data[650:]], tau_max=1, missing_flag=flag)
+    ours = RobustParCorr(samples)
+    checked = 0
+    for nodes in ([0, 3], [1, 4, 5], list(range(samples.n_nodes))):
+        rows = samples.rows_for_key(samples.valid_key(nodes))
+        ranks, const = ours._ranks(rows)
+        for col in nodes:
+            x = samples.column(col, rows)
+            assert ranks[col].tolist() == stats.rankdata(x, method="max").astype(int).tolist()
+            assert not const[col]
+            checked += 1
+    assert checked == 2 + 3 + samples.n_nodes
+    one = RobustParCorr(_samples(data, tau_max=1, missing_flag=flag))
+    ref = _tigramite(data, "robust_parcorr", flag)
+    for x, y, z in ((0, 4, []), (0, 4, [3]), (1, 5, [3, 4])):
+        rx, ry = ((-(n // 3), n % 3) for n in (x, y))
+        val, pval = one.run(x, y, z)
+        rval, rp = ref.run_test([(rx[1], rx[0])], [(ry[1], ry[0])],
+                                [((c % 3), -(c // 3)) for c in z], tau_max=1)
+        assert abs(val - rval) < 1e-10 and abs(pval - rp) < 1e-10, (x, y, z)
 
 
 def test_gsquared_hand_checked():
