@@ -227,9 +227,10 @@ class RobustParCorr(ParCorr):
         """(n_nodes, n) int32 ranks of every node over the sample set, and constancy flags.
 
         A node's samples are its variable's series at distinct times, so one sort per variable
-        (kept across sample sets) suffices: the rank of a sample within the set is the number
-        of the set's times, in sorted order, up to the end of its tie group (a cumulative
-        count, no sort). Nodes with a missing sample here are never tested on this set.
+        suffices: the rank of a sample within the set is the number of the set's times, in
+        sorted order, up to the end of its tie group (ties get the largest rank, as tigramite's
+        ``np.interp`` over the sorted values; a cumulative count, no sort). Nodes with a
+        missing sample here are never tested on this set.
         """
         smp = self.samples
         n, k = rows.size, smp.n_nodes
