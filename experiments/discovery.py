@@ -94,7 +94,8 @@ def figure(rows: list[dict], env: str, profile: str, out: Path) -> list[Path]:
     paths = []
     for ext in ("png", "pdf"):
         p = out / f"{env}-{profile}.{ext}"
-        fig.savefig(p, dpi=110)
+        # no creation date in the PDF: a rerun with the same numbers leaves the file as it was
+        fig.savefig(p, dpi=110, metadata={"CreationDate": None} if ext == "pdf" else None)
         paths.append(p)
     plt.close(fig)
     return paths

@@ -43,7 +43,7 @@ def _save(fig, folder: Path, name: str) -> Path:
     png = folder / f"{name}.png"
     fig.tight_layout()
     fig.savefig(png, dpi=130, bbox_inches="tight")
-    fig.savefig(folder / f"{name}.pdf", bbox_inches="tight")
+    fig.savefig(folder / f"{name}.pdf", bbox_inches="tight", metadata={"CreationDate": None})   # reproducible bytes
     plt.close(fig)
     return png
 
