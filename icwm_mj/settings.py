@@ -272,11 +272,11 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
                           entropy_coeff=0.001),
         binary_actions=(2,), bar=0.90, shaping="doors",
         cardinality={(2, None): 84_000}, cardinality_high={(2, None): 2_021_250}, probe_per_cell=200,
-        # measured (README "Discovery", as above): parcorr on 1%-sd observation noise 7.8 / 49.6
-        # (robust_parcorr 12.8 / 111.2); the heading as its angle (cos/sin: 17.2 / 108.8);
-        # max_conds_px unlimited (px 0: 15.6 / 93.2); own_past off (on: 12.2 / 46.2). G² on the
-        # discretized view: higher AUROC than robust_parcorr at σ = 0.99 but 2.5x the SHD, and PC
-        # with G² takes minutes
+        # measured (README "Discovery", as above, against ground truth version 4): parcorr on
+        # 1%-sd observation noise 9.4 / 51.6 (robust_parcorr 14.4 / 112.4); the heading as its
+        # angle (cos/sin: 17.2 / 108.8); max_conds_px unlimited (px 0: 17.2 / 93.2, px 1: 8.6 /
+        # 76.6); own_past off (on: 14.2 / 48.2). G² on the discretized view (seed 0, σ = 0.99):
+        # AUROC 0.907 vs 0.896 but SHD 37 vs 11, and PC with G² takes minutes
         discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, threshold_actions=("interact",),
                                     truth_resolution=0.5, max_conds_px=None)),
 )}
