@@ -42,12 +42,6 @@ class RunSummary:
     skipped: list[str] = field(default_factory=list)
     wall_seconds: float = 0.0
 
-    def stage_seconds(self) -> dict[str, float]:
-        out: Counter = Counter()
-        for r in self.ran:
-            out[r["stage"]] += r["seconds"]
-        return dict(out)
-
     def text(self) -> str:
         lines = [f"ran {len(self.ran)} cells ({len(self.failed)} failed), {self.cached} already done, "
                  f"{len(self.skipped)} skipped (an input failed); wall {self.wall_seconds:.0f} s"]

@@ -150,15 +150,14 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
     c = cell.config
     ds = load_cell_dataset(inputs["data"])
     if c.get("max_transitions"):
-        import dataclasses as dc
         lengths = np.asarray(ds.lengths)
         n_ep = max(1, int(np.searchsorted(np.cumsum(lengths), c["max_transitions"], side="right")))
         if n_ep < ds.n_episodes:
             off = ds.offsets[: n_ep + 1]
             r = int(off[-1])
-            ds = dc.replace(ds, states=ds.states[:r], obs=ds.obs[:r], actions=ds.actions[:r], rewards=ds.rewards[:r],
-                            terminated=ds.terminated[:r], truncated=ds.truncated[:r], random=ds.random[:r],
-                            offsets=off)
+            ds = dataclasses.replace(ds, states=ds.states[:r], obs=ds.obs[:r], actions=ds.actions[:r],
+                                     rewards=ds.rewards[:r], terminated=ds.terminated[:r],
+                                     truncated=ds.truncated[:r], random=ds.random[:r], offsets=off)
     from icwm_mj.discovery.study import discover_dataset
 
     settings = discovery_settings(ds.manifest["env"], c.get("settings") or {})
@@ -252,9 +251,3 @@ def stage_baseline(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[st
 STAGES = {"dataset": stage_dataset, "truth": stage_truth, "discovery": stage_discovery, "score": stage_score,
           "model": stage_model, "baseline": stage_baseline, "evaluate": stage_evaluate}
 STAGE_ORDER = ("dataset", "truth", "discovery", "score", "baseline", "model", "evaluate")
-
-
-def train_config_dict(**kw: Any) -> dict[str, Any]:
-    from icwm_mj.models import TrainConfig
-
-    return dataclasses.asdict(TrainConfig(**kw))
