@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +126,20 @@ class Dataset:
             out["rewards"][e, :n] = ep["rewards"]
             out["random"][e, :n] = ep["random"]
         return out
+
+    def first_episodes(self, max_transitions: int) -> "Dataset":
+        """The leading whole episodes that hold at most ``max_transitions`` transitions (at least
+        one episode); ``self`` when all of them fit. The manifest is shared, not rewritten."""
+        if max_transitions < 1:
+            raise ValueError(f"max_transitions: need >= 1, got {max_transitions}")
+        n_ep = max(1, int(np.searchsorted(np.cumsum(self.lengths), max_transitions, side="right")))
+        if n_ep >= self.n_episodes:
+            return self
+        off = self.offsets[: n_ep + 1]
+        r = int(off[-1])
+        return replace(self, states=self.states[:r], obs=self.obs[:r], actions=self.actions[:r],
+                       rewards=self.rewards[:r], terminated=self.terminated[:r],
+                       truncated=self.truncated[:r], random=self.random[:r], offsets=off)
 
     # ------------------------------------------------------------------ views for later stages
     def transitions(self) -> Transitions:

@@ -150,14 +150,7 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
     c = cell.config
     ds = load_cell_dataset(inputs["data"])
     if c.get("max_transitions"):
-        lengths = np.asarray(ds.lengths)
-        n_ep = max(1, int(np.searchsorted(np.cumsum(lengths), c["max_transitions"], side="right")))
-        if n_ep < ds.n_episodes:
-            off = ds.offsets[: n_ep + 1]
-            r = int(off[-1])
-            ds = dataclasses.replace(ds, states=ds.states[:r], obs=ds.obs[:r], actions=ds.actions[:r],
-                                     rewards=ds.rewards[:r], terminated=ds.terminated[:r],
-                                     truncated=ds.truncated[:r], random=ds.random[:r], offsets=off)
+        ds = ds.first_episodes(int(c["max_transitions"]))
     from icwm_mj.discovery.study import discover_dataset
 
     settings = discovery_settings(ds.manifest["env"], c.get("settings") or {})

@@ -55,6 +55,21 @@ def test_views_padded_transitions_pcmci(saved):
     assert not any(np.isnan(x).any() for x in eps)
 
 
+def test_first_episodes_keeps_whole_leading_episodes(saved):
+    ds, _ = saved
+    lengths = ds.lengths.tolist()
+    budget = lengths[0] + lengths[1] + lengths[2] // 2          # room for two whole episodes
+    head = ds.first_episodes(budget)
+    assert head.n_episodes == 2 and head.n_transitions == lengths[0] + lengths[1]
+    for e in range(2):
+        for k, v in ds.episode(e).items():
+            assert np.array_equal(head.episode(e)[k], v, equal_nan=True), k
+    assert ds.first_episodes(1).n_episodes == 1                   # at least one episode
+    assert ds.first_episodes(ds.n_transitions) is ds
+    with pytest.raises(ValueError, match="max_transitions"):
+        ds.first_episodes(0)
+
+
 def _copy(path, tmp_path):
     dst = tmp_path / "copy.arrow"
     dst.write_bytes(path.read_bytes())
