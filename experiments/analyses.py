@@ -511,20 +511,23 @@ def _give_way_regions(ctx, models, source_maps, shifted_maps, surfaces, source_l
 
 # ==================================================================== mask-ablation
 def _truth_mask(truth, dataset, like):
-    """The ground truth's ``typical`` graph as a world-model mask over the full inputs (derived
-    columns gated from their definitions, like the discovered mask ``like``)."""
+    """The ground truth's ``typical`` graph as a world-model mask over the full inputs: a derived
+    input (``rel.*``, goal offsets, lidar) takes the truth's own row, measured by intervening on
+    it (the simulator never reads one, so it is closed), not its sources'."""
     from icwm_mj.discovery import LaggedMask
+    from icwm_mj.discovery.mask import soft_mask
     from icwm_mj.discovery.view import discovery_view, expand_mask
 
     view = discovery_view(dataset.schema, dataset.action_schema)
-    adj = np.asarray(truth.sub("typical", view.names, view.state_names), bool)
-    p = np.where(adj, 0.0, 1.0)
-    from icwm_mj.discovery.mask import soft_mask
 
-    m = LaggedMask(inputs=tuple(view.names), outputs=tuple(view.state_names), p_values=p,
-                   soft=soft_mask(p, like.alpha, like.kappa, like.eps), binary=adj, alpha=like.alpha,
-                   kappa=like.kappa, eps=like.eps, lag=1)
-    return expand_mask(m, view)
+    def mask(inputs):
+        adj = np.asarray(truth.sub("typical", inputs, view.state_names), bool)
+        p = np.where(adj, 0.0, 1.0)
+        return LaggedMask(inputs=tuple(inputs), outputs=tuple(view.state_names), p_values=p,
+                          soft=soft_mask(p, like.alpha, like.kappa, like.eps), binary=adj, alpha=like.alpha,
+                          kappa=like.kappa, eps=like.eps, lag=1)
+
+    return expand_mask(mask(view.names), view, mask(view.tested))
 
 
 def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):

@@ -31,8 +31,8 @@ from .metrics import graph_metrics
 from .pcmci import lagged_pc, pcmciplus
 from .view import DiscoveryView, discovery_view, expand_mask
 
-__all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes", "mask_scores",
-           "graph_scores", "observation_noise", "sigma_study", "spearman_table"]
+__all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes",
+           "derived_input_mask", "mask_scores", "graph_scores", "observation_noise", "sigma_study", "spearman_table"]
 
 ALGORITHMS = ("pcmciplus", "pc")
 STUDY_SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
@@ -53,10 +53,12 @@ class Discovery:
             (constant) variable has p = 1.
         mask: the world-model mask over the full inputs (state names + action names) x outputs
             (state names): ``mask.soft`` / ``mask.gate`` are what a model uses.
-        seconds: wall time of the discovery call.
+        seconds: wall time of the discovery call (and of the derived inputs' tests).
         algorithm: ``pcmciplus`` or ``pc``.
         settings: the discovery settings used.
         view: the discovery view.
+        derived_mask: the evidence for the tested derived inputs (:func:`derived_input_mask`),
+            over ``view.tested`` x view states.
     """
 
     result: dict
@@ -67,6 +69,7 @@ class Discovery:
     algorithm: str
     settings: DiscoverySettings
     view: DiscoveryView
+    derived_mask: LaggedMask | None = None
 
 
 def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: DiscoverySettings) -> dict:
@@ -107,7 +110,6 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     run_names = [view.names[k] for k in keep]
     t0 = time.perf_counter()
     res = _run(algorithm, [e[:, keep] for e in eps], run_names, settings)
-    seconds = time.perf_counter() - t0
     res["dropped"] = [n for n in view.names if n not in run_names]
     states = set(view.state_names)
     ins = [n for n in run_names]
@@ -119,9 +121,81 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     p = np.ones((len(vin), len(vout)))
     p[np.ix_([vin.index(n) for n in ins], [vout.index(n) for n in outs])] = sub.p_values
     view_mask = _mask(vin, vout, p, settings)
+    derived = derived_input_mask(episodes, names, view, view_mask, settings, view_episodes=eps)
+    seconds = time.perf_counter() - t0
     return Discovery(result=res, view_names=tuple(view.names), view_mask=view_mask,
-                     mask=expand_mask(view_mask, view), seconds=seconds, algorithm=algorithm,
-                     settings=settings, view=view)
+                     mask=expand_mask(view_mask, view, derived), seconds=seconds, algorithm=algorithm,
+                     settings=settings, view=view, derived_mask=derived)
+
+
+def derived_input_mask(episodes: Sequence[np.ndarray], names: Sequence[str], view: DiscoveryView,
+                       view_mask: LaggedMask, settings: DiscoverySettings, *,
+                       view_episodes: Sequence[np.ndarray] | None = None) -> LaggedMask:
+    """Evidence for each tested derived input d (``view.tested``: goal offsets, lidar, relative
+    separations) and each view output o: the CI test of ``d(t-1) _|_ o(t) | V(t-1)``, V every
+    view variable (physical state and actions, d's sources among them), with the env's CI test
+    (a rank-based partial correlation where discovery runs G² on a discretized view). d is open
+    for o only if it tells o's next value something the whole physical state and action do not:
+    the Markov property of the simulator, which never reads d. Conditioning on V rather than on
+    o's discovered parents keeps a parent that discovery missed from leaking through d, and makes
+    the evidence the same for PC and PCMCI+ on one dataset (measured, navigation n = 3 at
+    σ = 0.99: conditioning on Pa(o) closed 4 / 0 of the 54 derived inputs for PCMCI+ / PC, on V
+    7 / 7).
+
+    The conditions are the view's columns as discovery saw them (``view_episodes``, with its
+    observation noise; default: recomputed without noise), and d is rebuilt from those same
+    columns by its definition (:class:`icwm_mj.models.derived.DerivedOutputs`: ``|x0 - x1|``, the
+    offset shifted with its position, the lidar at the noisy positions). Taken as recorded, d
+    would carry the noiseless positions and so predict every position's next value beyond its
+    noisy past (measured: give_way σ = 0.99, ``rel.dx -> agent0.x`` at p = 0). A d that is
+    constant gets p = 1. Returns a mask over ``view.tested`` x ``view_mask.outputs``.
+    """
+    from icwm_mj.models.derived import DerivedOutputs
+
+    from .ci_tests import make_ci_test
+    from .data import LaggedSamples
+
+    tested = list(view.tested)
+    outs = list(view_mask.outputs)
+    p = np.ones((len(tested), len(outs)))
+    if not tested:
+        return _mask(tested, outs, p, settings)
+    miss = settings.missing_flag
+    pos = {n: k for k, n in enumerate(names)}
+    if view_episodes is None or settings.discretize:
+        view_episodes = [view.columns(e, names, miss) for e in episodes]
+    rebuild = DerivedOutputs(tuple(view.all_state))
+    state_cols = [pos[n] for n in view.all_state]
+    phys = [(c, view.names.index(n)) for c, n in enumerate(rebuild.physical_names) if n in view.names]
+    eps = []
+    for v, e in zip(view_episodes, episodes):
+        v, raw = np.asarray(v, float), np.asarray(e, float)[:, state_cols]
+        now = raw[:, rebuild.physical].copy()
+        for c, j in phys:
+            now[:, c] = np.where(v[:, j] == miss, now[:, c], v[:, j])
+        full = rebuild.complete(raw, now)
+        eps.append(np.concatenate([v, full[:, [view.all_state.index(d) for d in tested]]], axis=1))
+    cols = list(view.names) + tested
+    flat = np.concatenate(eps, axis=0)
+    keep = [k for k in range(len(cols)) if (lambda v: v.size and v.min() != v.max())(flat[flat[:, k] != miss, k])]
+    kept = [cols[k] for k in keep]
+    samples = LaggedSamples([e[:, keep] for e in eps], 1, miss, kept)
+    test = make_ci_test("robust_parcorr" if settings.ci_test == "gsquared" else settings.ci_test, samples)
+    ix = {n: k for k, n in enumerate(kept)}
+    jobs, where = [], []
+    for a, d in enumerate(tested):
+        if d not in ix:
+            continue
+        src = [samples.node(ix[s], 1) for s in view.sources(d) if s in ix]
+        for b, o in enumerate(outs):
+            if o not in ix:
+                continue
+            z = src + [samples.node(ix[q], 1) for q in view.names if q in ix and q not in view.sources(d)]
+            jobs.append((samples.node(ix[d], 1), samples.node(ix[o], 0), z))
+            where.append((a, b))
+    for (a, b), (_val, pv) in zip(where, test.run_many(jobs)):
+        p[a, b] = min(1.0, max(0.0, float(pv)))
+    return _mask(tested, outs, p, settings)
 
 
 NOISY_TAGS = ("position", "velocity", "heading", "controller")

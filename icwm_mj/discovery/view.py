@@ -20,15 +20,21 @@ tags, and the way a mask over it extends to every model input and output.
   - ``relative`` ``rel.dx/dy = |x_0 - x_1|``, ``|y_0 - y_1|``: computed from every agent's x / y.
 
   Such columns break faithfulness (e.g. ``agent0.x - agent1.x = agent0.goal0.dx -
-  agent1.goal0.dx`` exactly), so they never enter a CI test.
+  agent1.goal0.dx`` exactly), so they never enter PCMCI+ or PC as variables. As *inputs* of a
+  model they are gated by evidence (``DiscoveryView.tested``): each is tested on its own, given
+  its sources, for every physical output (:func:`icwm_mj.discovery.study.derived_input_mask`);
+  it never inherits its sources' p-values (a relative separation would open whenever a
+  position drives anything, while the simulator never reads it).
 * **static** (``dynamic=False``, e.g. a door's closed position): constant within a layout; no
   edges in or out.
 
 :func:`expand_mask` turns a mask over the view into one over the full model inputs (state
-names + action names) x outputs (state names): a derived input d is open for output o where
-any variable d is computed from is a parent of o (``Γ[d, o] = max_s Γ[s, o]``, p = min p); a
-derived output d has the parents of what it is computed from (``Γ[i, d] = max_s Γ[i, s]``);
-static variables get p = 1 (Γ ≈ 0) in both roles.
+names + action names) x outputs (state names): a tested derived input takes its row from the
+evidence mask it is given (``derived``); a heading component (cos/sin, a reparametrization of
+the hinge angle, not an observation of something else) carries its angle's row; a derived
+output d has the parents of what it is computed from (``Γ[i, d] = max_s Γ[i, s]``); static
+variables get p = 1 (Γ ≈ 0) in both roles. ``inherit=True`` gives a tested input its sources'
+row (p = min over them) instead: the old rule, kept to measure what the evidence changes.
 """
 
 from __future__ import annotations
@@ -63,6 +69,8 @@ class DiscoveryView:
         tags: view variable -> its schema tag (``action`` for actions).
         angles: view heading angle ``agent{i}.yaw`` -> its ``(cos, sin)`` state columns (the
             angle is computed from them, unwrapped along each episode; see :meth:`columns`).
+        tested: derived inputs (tags :data:`DERIVED_TAGS`) whose gate comes from a test of the
+            input itself given its sources, in schema order.
     """
 
     state_names: tuple[str, ...]
@@ -72,6 +80,7 @@ class DiscoveryView:
     all_state: tuple[str, ...]
     tags: dict[str, str] = dataclasses.field(default_factory=dict)
     angles: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
+    tested: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -125,7 +134,7 @@ def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "ang
     """
     if heading not in ("angle", "components"):
         raise ValueError(f"heading: expected 'angle' or 'components', got {heading!r}")
-    view, derived, static, angles = [], {}, [], {}
+    view, derived, static, angles, tested = [], {}, [], {}, []
     positions = [v for v in schema if v.tag == "position" and v.dynamic and v.agent is not None]
     names_all = set(schema.names)
     for v in schema:
@@ -147,11 +156,14 @@ def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "ang
             axis = v.name.rsplit(".", 1)[1]            # dx / dy
             src = f"agent{v.agent}.{axis[1:]}"
             derived[v.name] = (src,)
+            tested.append(v.name)
         elif v.tag == "lidar":
             derived[v.name] = tuple(p.name for p in positions)
+            tested.append(v.name)
         elif v.tag == "relative":
             axis = v.name.rsplit(".", 1)[1][1:]        # rel.dx -> x
             derived[v.name] = tuple(p.name for p in positions if p.name.endswith("." + axis))
+            tested.append(v.name)
         else:
             raise ValueError(f"schema variable {v.name!r}: tag {v.tag!r} has no discovery-view rule "
                              f"(view tags {VIEW_TAGS}, derived tags {DERIVED_TAGS})")
@@ -164,7 +176,7 @@ def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "ang
     tags.update({yaw: "heading" for yaw in angles})
     tags.update({a: "action" for a in action_schema.names})
     return DiscoveryView(tuple(view), tuple(action_schema.names), derived, tuple(static),
-                         tuple(schema.names), tags, angles)
+                         tuple(schema.names), tags, angles, tuple(tested))
 
 
 def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: float,
@@ -213,29 +225,53 @@ def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: flo
 
 
 def expand_matrix(values: np.ndarray, view_inputs: Sequence[str], view_outputs: Sequence[str],
-                  view: DiscoveryView, *, fill: float, reduce=np.minimum) -> np.ndarray:
+                  view: DiscoveryView, *, fill: float, reduce=np.minimum,
+                  rows: dict[str, np.ndarray] | None = None) -> np.ndarray:
     """(n_inputs, n_outputs) over ``view.inputs`` x ``view.all_state`` from a matrix over the
     view: each entry reduces (``reduce``, default min: for p-values) over the sources of its
-    input and of its output; entries without sources are ``fill``."""
+    input and of its output; entries without sources are ``fill``. ``rows`` gives an input's
+    row over ``view_outputs`` directly (a tested derived input) instead of its sources' rows."""
     vi = {n: k for k, n in enumerate(view_inputs)}
     vo = {n: k for k, n in enumerate(view_outputs)}
     m = np.asarray(values, dtype=np.float64)
+    rows = rows or {}
     out = np.full((len(view.inputs), len(view.all_state)), float(fill))
     col_src = [[vo[s] for s in view.sources(o) if s in vo] for o in view.all_state]
     for a, name in enumerate(view.inputs):
-        rows = [vi[s] for s in view.sources(name) if s in vi]
-        if not rows:
-            continue
-        r = reduce.reduce(m[rows], axis=0)             # (n_view_outputs,)
+        if name in rows:
+            r = np.asarray(rows[name], dtype=np.float64)
+        else:
+            src = [vi[s] for s in view.sources(name) if s in vi]
+            if not src:
+                continue
+            r = reduce.reduce(m[src], axis=0)          # (n_view_outputs,)
         for b, cols in enumerate(col_src):
             if cols:
                 out[a, b] = reduce.reduce(r[cols])
     return out
 
 
-def expand_mask(mask: LaggedMask, view: DiscoveryView) -> LaggedMask:
-    """The world-model mask over the full inputs x outputs from a mask over the view."""
-    p = expand_matrix(mask.p_values, mask.inputs, mask.outputs, view, fill=1.0)
+def expand_mask(mask: LaggedMask, view: DiscoveryView, derived: LaggedMask | None = None, *,
+                inherit: bool = False) -> LaggedMask:
+    """The world-model mask over the full inputs x outputs from a mask over the view.
+
+    ``derived``: the evidence for the tested derived inputs (rows ``view.tested`` or a superset,
+    columns ``mask.outputs``), e.g. :func:`icwm_mj.discovery.study.derived_input_mask` or a ground
+    truth's rows; a tested input it lacks is an error unless ``inherit`` (sources' p, the old rule).
+    """
+    rows = {}
+    if not inherit:
+        have = set(derived.inputs) if derived is not None else set()
+        lacking = [d for d in view.tested if d not in have]
+        if lacking:
+            raise ValueError(f"derived: no evidence for the derived inputs {lacking} (pass their own "
+                             f"test, or inherit=True for their sources' p-values)")
+        if view.tested:
+            if tuple(derived.outputs) != tuple(mask.outputs):
+                raise ValueError(f"derived.outputs: expected the view mask's outputs {mask.outputs}, "
+                                 f"got {derived.outputs}")
+            rows = {d: derived.p_values[derived.inputs.index(d)] for d in view.tested}
+    p = expand_matrix(mask.p_values, mask.inputs, mask.outputs, view, fill=1.0, rows=rows)
     soft = soft_mask(p, mask.alpha, mask.kappa, mask.eps)
     for a in (p, soft):
         a.setflags(write=False)

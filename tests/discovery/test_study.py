@@ -52,6 +52,23 @@ def test_discovery_on_give_way_recovers_the_physics(give_way_99):
         discover_dataset(give_way_99, "lingam")
 
 
+def test_derived_inputs_are_gated_by_their_own_test(give_way_99):
+    """rel.dx/dy = |x0 - x1|, |y0 - y1| drive nothing in the simulator: at σ = 0.99 their own test
+    closes both (for PC and PCMCI+ alike); at σ = 0.5 the expert's reaction to the separation
+    leaks into the velocities and the same test keeps them open (measured: p ~ 1e-40)."""
+    for alg in ("pcmciplus", "pc"):
+        d = discover_dataset(give_way_99, alg)
+        assert d.derived_mask.inputs == ("rel.dx", "rel.dy") and d.derived_mask.outputs == d.view_mask.outputs
+        gate = dict(zip(d.mask.inputs, d.mask.gate))
+        assert gate["rel.dx"] < 0.5 and gate["rel.dy"] < 0.5, (alg, d.derived_mask.p_values.min(axis=1))
+        assert min(gate[n] for n in d.mask.inputs if not n.startswith("rel.")) > 0.5   # everything else open
+    half = collect(CollectSpec("give_way", "train", "full", None, 0.5, transitions=30_030, seed=0),
+                   load_expert("give_way"), progress=False)
+    d = discover_dataset(half, "pcmciplus")
+    assert d.derived_mask.p_values.min() < 1e-6
+    assert dict(zip(d.mask.inputs, d.mask.gate))["rel.dx"] > 0.5
+
+
 def test_perfect_mask_scores_zero_error(give_way_99):
     d = discover_dataset(give_way_99, "pcmciplus")
     truth = ground_truth_graph("give_way")

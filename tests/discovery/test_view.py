@@ -70,38 +70,54 @@ def test_unknown_tag_and_missing_sources_are_named():
         discovery_view(orphan, Schema((Var("agent0.ux", "action", 0),)))
 
 
-def test_expanded_mask_gates_derived_variables_by_their_definition():
+def _view_mask(v, p):
+    return LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
+
+
+def test_expanded_mask_gates_derived_inputs_by_evidence_and_outputs_by_definition():
     sim = make("give_way")
     v = discovery_view(sim.schema, sim.action_schema)
+    assert v.tested == ("rel.dx", "rel.dy")
     rng = np.random.default_rng(0)
     p = rng.uniform(0.2, 1.0, (len(v.names), len(v.state_names)))
     ix = {n: k for k, n in enumerate(v.names)}
     ox = {n: k for k, n in enumerate(v.state_names)}
     p[ix["agent1.x"], ox["agent0.vx"]] = 1e-6        # agent1.x drives agent0.vx
     p[ix["agent0.ux"], ox["agent1.x"]] = 1e-5        # agent0.ux drives agent1.x
-    m = LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
-    full = expand_mask(m, v)
+    m = _view_mask(v, p)
+    evidence = np.full((2, len(v.state_names)), 0.5)
+    evidence[1, ox["agent1.vy"]] = 1e-7               # rel.dy's own test finds agent1.vy
+    derived = LaggedMask(v.tested, v.state_names, evidence, soft_mask(evidence, 0.005), evidence <= 0.005,
+                         0.005, 1.0, 1e-12, 1)
+    full = expand_mask(m, v, derived)
     assert full.inputs == sim.schema.names + sim.action_schema.names and full.outputs == sim.schema.names
     fi = {n: k for k, n in enumerate(full.inputs)}
     fo = {n: k for k, n in enumerate(full.outputs)}
     # a view entry is copied
     assert full.p_values[fi["agent1.x"], fo["agent0.vx"]] == 1e-6
-    # derived input rel.dx = |x0 - x1| is open where agent0.x or agent1.x is a parent
-    assert full.p_values[fi["rel.dx"], fo["agent0.vx"]] == 1e-6
-    assert full.binary[fi["rel.dx"], fo["agent0.vx"]] and not full.binary[fi["rel.dy"], fo["agent0.vx"]]
+    # a derived input takes its own evidence, not its sources' p = 1e-6
+    assert full.p_values[fi["rel.dx"], fo["agent0.vx"]] == 0.5 and not full.binary[fi["rel.dx"]].any()
+    assert full.p_values[fi["rel.dy"], fo["agent1.vy"]] == 1e-7
+    assert full.gate[fi["rel.dx"]] < 0.01 < 0.99 < full.gate[fi["rel.dy"]]
+    # the old rule (inherit): rel.dx = |x0 - x1| is open where agent0.x or agent1.x is a parent
+    old = expand_mask(m, v, inherit=True)
+    assert old.p_values[fi["rel.dx"], fo["agent0.vx"]] == 1e-6
     # derived output rel.dx has the parents of agent0.x and agent1.x
     assert full.p_values[fi["agent0.ux"], fo["rel.dx"]] == 1e-5
     assert full.p_values[fi["agent0.vx"], fo["rel.dx"]] == min(p[ix["agent0.vx"], ox["agent0.x"]],
                                                                p[ix["agent0.vx"], ox["agent1.x"]])
     assert np.allclose(full.soft, soft_mask(full.p_values, 0.005))
     assert full.gate.shape == (len(full.inputs),)
+    with pytest.raises(ValueError, match="rel.dx"):
+        expand_mask(m, v)
 
 
 def test_static_variables_are_closed():
     sim = make("two_door")
     v = discovery_view(sim.schema, sim.action_schema)
     p = np.full((len(v.names), len(v.state_names)), 1e-9)
-    m = LaggedMask(v.names, v.state_names, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
+    m = _view_mask(v, p)
+    assert v.tested == ()
     full = expand_mask(m, v)
     k = full.inputs.index("door_red.x")
     assert (full.p_values[k] == 1).all() and (full.p_values[:, full.outputs.index("door_blue.y")] == 1).all()
