@@ -44,13 +44,20 @@ VERSION = 1
 FIG_SIGMAS = (0.01, 0.5, 0.99)
 """σ values drawn in the map figures (the paper's rows); every σ of the sweep is tabulated."""
 MATRIX_SIGMAS = (0.01, 0.5, 0.99)
-"""σ values at which the mask ablation is repeated with the matrix gate (first obs mode only)."""
+"""σ values at which the mask ablation is repeated with the matrix gate (first obs mode only) when the
+sweep has no matrix-gate models of its own (``icwm_matrix``)."""
 UNCERTAINTY_SIGMAS = (0.0, 0.01, 0.5, 0.99)
 """σ of the spine-and-cloud fits (σ = 0: FOCUS and BC-WM)."""
 ABLATION_SIGMAS: tuple[float, ...] | None = None
 """Restrict the mask ablation's retraining to these σ (None: every σ of the sweep; ``--ablation-sigmas``)."""
-MODEL_ORDER = ("icwm", "ricwm", "awm", "cvae", "focus", "bcwm")
-NAMES = {"icwm": "ICWM", "ricwm": "R-ICWM", "awm": "AWM", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM",
+ANALYSIS_REPLICATES: int | None = None
+"""The analyses use the models of the first this many replicates of each (obs, regime, σ) cell
+(None: all; ``--replicates``): the retraining and cloud fits cost per model cell."""
+MODEL_ORDER = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix", "awm", "cvae", "focus", "bcwm")
+MASKED = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix")
+"""The sweep's soft-masked models: the vector gate (the paper's appendix) and the matrix gate."""
+NAMES = {"icwm": "ICWM", "ricwm": "R-ICWM", "icwm_matrix": "ICWM (matrix gate)",
+         "ricwm_matrix": "R-ICWM (matrix gate)", "awm": "AWM", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM",
          "persistence": "persistence", "linear": "linear"}
 
 
@@ -122,7 +129,9 @@ def _coverage(ctx) -> str:
                                                       if (c.tags['obs'], c.tags['regime']) == (o, r)}))}"""
              for o, r in groups]
     return (f"*Coverage: {len(done)} of the sweep's {len(allm)} model cells were finished "
-            f"({'; '.join(parts) or 'none'}); profile `{ctx.profile.name}`.*")
+            f"({'; '.join(parts) or 'none'}); profile `{ctx.profile.name}`"
+            + (f"; this analysis uses the models of replicates 0–{ANALYSIS_REPLICATES - 1} of each cell"
+               if ANALYSIS_REPLICATES is not None else "") + ".*")
 
 
 def _write_summary(ctx, name: str, summary: dict) -> None:
@@ -157,7 +166,8 @@ def _jsonable(o: Any) -> Any:
 
 
 def _model_cells(ctx, **tags) -> list:
-    cells = ctx.cells("model", **tags)
+    cells = [c for c in ctx.cells("model", **tags)
+             if ANALYSIS_REPLICATES is None or c.tags.get("replicate", 0) < ANALYSIS_REPLICATES]
     return sorted(cells, key=lambda c: (c.tags["obs"], c.tags["regime"], c.tags.get("replicate", 0),
                                         MODEL_ORDER.index(c.tags["model"]) if c.tags["model"] in MODEL_ORDER else 99,
                                         c.tags["sigma"]))
@@ -602,14 +612,17 @@ def mask_ablation(ctx) -> dict:
 
     regime = ctx.profile.regimes[0].name
     all_rows = []
+    swept_matrix = "icwm_matrix" in ctx.profile.models
     for m in _model_cells(ctx, regime=regime):
-        if m.tags["model"] not in ("icwm", "ricwm") or m.tags["sigma"] == 0.0 or "mask" not in m.inputs:
+        if m.tags["model"] not in MASKED or m.tags["sigma"] == 0.0 or "mask" not in m.inputs:
             continue
         if ABLATION_SIGMAS is not None and m.tags["sigma"] not in ABLATION_SIGMAS:
             continue
+        gate = m.config["model_config"].get("gate", "input")
         for arm in abl.MASKS:
-            all_rows += ablation_cell(ctx, m, arm, "input")
-        if m.tags["model"] == "icwm" and m.tags["obs"] == ctx.profile.obs[0] and m.tags["sigma"] in MATRIX_SIGMAS:
+            all_rows += ablation_cell(ctx, m, arm, gate)
+        if (not swept_matrix and m.tags["model"] == "icwm" and m.tags["obs"] == ctx.profile.obs[0]
+                and m.tags["sigma"] in MATRIX_SIGMAS):
             for arm in abl.MASKS:
                 all_rows += ablation_cell(ctx, m, arm, "matrix")
     inp = [r for r in all_rows if r["gate"] == "input"]
@@ -827,6 +840,7 @@ def uncertainty(ctx) -> dict:
         figs.append(cloud_scene_figure(ctx.figures_dir / "uncertainty-scene.png", {"base": layout}, scenes,
                                        title=f"{ctx.env}: spine + cloud draws of the next positions (+: true)").name)
     summary = {"env": ctx.env, "n_fits": len(fits), "widths": widths, "trend": trend, "share": share,
+               "c6": un.c6_test(fits),
                "share_per_obs": per_obs, "trend_per_obs": trend_obs, "top_dims": top, "figures": figs,
                "profile": {k: {kk: np.asarray(vv).tolist() for kk, vv in v.items()} for k, v in profile.items()}}
     _write_summary(ctx, "uncertainty", summary)
@@ -1278,13 +1292,16 @@ def _section_uncertainty(ctx, s: dict) -> str:
                                        if len(icwm) > 1 else None)}"""
                      + (" (no inflation at the lowest σ: the OOD clouds are not wider than the ID ones)"
                         if icwm[0]['median'] <= 1.5 else "") + ".")
-    sh = {r["model"]: r["median_share"] for r in s["share"]}
-    reg = [sh[m] for m in ("icwm", "awm", "ricwm") if m in sh]
-    if reg:
-        lines.append("- Claim C6 (paper: the median share of dimensions inflating > 1.5x is 14% for ICWM and 20% for "
-                     f"AWM, ≤ 20%): ours ICWM {_fmt(sh.get('icwm'), 2)}, AWM {_fmt(sh.get('awm'), 2)}, R-ICWM "
-                     f"{_fmt(sh.get('ricwm'), 2)}: {_verdict(max(reg) <= 0.25)}"
-                     + (" (trivially: almost no dimension inflates at all)" if max(reg) < 0.05 else "") + ".")
+    if s.get("c6"):
+        lines += ["", "**Claim C6** (paper: out of distribution the clouds widen, and the median share of dimensions "
+                  "inflating > 1.5x is 14% for ICWM and 20% for AWM, ≤ 20%). Unit: one fit (one training dataset × "
+                  "model); inflation > 1 by a one-sided Wilcoxon signed-rank test of each fit's log median "
+                  "inflation; agree needs p < 0.05 and a share ≤ 20%, so clouds that do not widen fail it.", "",
+                  _md_table(["model", "fits (n)", "median inflation", "p (inflates)", "p (narrows)",
+                             "share > 1.5x", "C6"],
+                            [[NAMES.get(c["model"], c["model"]), c["n_fits"], _fmt(c["median_inflation"], 3),
+                              _fmt(c["p_inflates"]), _fmt(c["p_narrows"]), _fmt(c["median_share"], 2),
+                              f"**{c['verdict']}**"] for c in s["c6"]]), ""]
     wt = {w["model"]: w for w in s["widths"]}
     if "cvae" in wt:
         c = wt["cvae"]
@@ -1341,7 +1358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     analyses on the sweep cells finished so far, without running the sweep (safe beside a running
     ``experiments.run`` on the same store: analysis cells live in their own folders). Writes the
     analyses' files and ``analyses.md`` (every section) into ``OUT/ENV/PROFILE``."""
-    global ABLATION_SIGMAS, MATRIX_SIGMAS, UNCERTAINTY_SIGMAS
+    global ABLATION_SIGMAS, ANALYSIS_REPLICATES, MATRIX_SIGMAS, UNCERTAINTY_SIGMAS
     import argparse
     import time
 
@@ -1355,6 +1372,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
+    ap.add_argument("--replicates", type=int, default=None,
+                    help="use the models of the first N replicates of each cell only (default: all)")
     ap.add_argument("--uncertainty-sigmas", nargs="+", type=float, default=None,
                     help=f"σ of the spine-and-cloud fits (default {UNCERTAINTY_SIGMAS})")
     ap.add_argument("--render-only", action="store_true",
@@ -1364,6 +1383,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.ablation_sigmas:
         ABLATION_SIGMAS = tuple(args.ablation_sigmas)
+    if args.replicates is not None:
+        ANALYSIS_REPLICATES = args.replicates
     if args.matrix_sigmas is not None:
         MATRIX_SIGMAS = tuple(args.matrix_sigmas)
     if args.uncertainty_sigmas:

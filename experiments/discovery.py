@@ -178,8 +178,8 @@ def report(out: Path = OUT) -> Path:
                              f"{_fmt(m('frobenius_binary'), 2)} | {m('seconds'):.2f} |")
         lines += ["", "### Spearman(σ, metric) over all runs (ρ < 0 for an error metric, ρ > 0 for AUROC/AP, "
                   "means recovery improves with σ)", "",
-                  "| env | obs | alg | SHD ρ (p) | spectral bin ρ (p) | Frobenius bin ρ (p) | Frobenius soft ρ (p) | "
-                  "AUROC ρ (p) | AP ρ (p) | C3 |", "|" + "---|" * 10]
+                  "| env | obs | alg | normalized spectral ρ (p) | SHD ρ (p) | Frobenius soft ρ (p) | "
+                  "AUROC ρ (p) | AP ρ (p) | C3 (on the normalized spectral distance) |", "|" + "---|" * 9]
         for key in sorted({(r["env"], r["obs"], r["algorithm"]) for r in sp}):
             d = {r["metric"]: r for r in sp if (r["env"], r["obs"], r["algorithm"]) == key}
 
@@ -187,9 +187,8 @@ def report(out: Path = OUT) -> Path:
                 r = d.get(k)
                 return "–" if r is None else f"{_fmt(r['rho'], 2)} ({r['p']:.1g})"
             verdict = _verdict(d)
-            lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {c('shd')} | {c('spectral_binary')} | "
-                         f"{c('frobenius_binary')} | {c('frobenius')} | {c('auroc')} | {c('average_precision')} | "
-                         f"{verdict} |")
+            lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {c('normalized_spectral')} | {c('shd')} | "
+                         f"{c('frobenius')} | {c('auroc')} | {c('average_precision')} | {verdict} |")
         lines += [""]
         for env in sorted({r["env"] for r in rows}):
             lines += [f"![{env}]({env}-{profile}.png)", ""]
@@ -202,16 +201,17 @@ def report(out: Path = OUT) -> Path:
 
 
 def _verdict(d: dict) -> str:
-    """agree: SHD and Frobenius (binary) both fall with σ at p < 0.05; disagree: either rises
-    at p < 0.05; otherwise no significant trend."""
-    errs = [d.get(k) for k in ("shd", "frobenius_binary")]
-    if errs[0] is not None and int(errs[0].get("n_sigma", 0)) < len(STUDY_SIGMAS):
-        return f"incomplete ({int(errs[0]['n_sigma'])} of {len(STUDY_SIGMAS)} σ)"
-    if any(e is None or not np.isfinite(e["rho"]) for e in errs):
+    """One test, on the paper's metric: agree when the normalized spectral distance falls with σ at
+    p < 0.05, disagree when it rises at p < 0.05, otherwise no significant trend. (SHD and binary
+    Frobenius = √SHD are one statistic: counting both would test the same ranks twice.)"""
+    e = d.get("normalized_spectral")
+    if e is not None and int(e.get("n_sigma", 0)) < len(STUDY_SIGMAS):
+        return f"incomplete ({int(e['n_sigma'])} of {len(STUDY_SIGMAS)} σ)"
+    if e is None or not np.isfinite(e["rho"]):
         return "no trend (constant)"
-    if all(e["rho"] < 0 and e["p"] < 0.05 for e in errs):
+    if e["rho"] < 0 and e["p"] < 0.05:
         return "**agrees**"
-    if any(e["rho"] > 0 and e["p"] < 0.05 for e in errs):
+    if e["rho"] > 0 and e["p"] < 0.05:
         return "**disagrees** (error rises)"
     return "no significant trend"
 

@@ -257,7 +257,9 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[s
     (default ``typical``); plus ``true_edges`` and ``found_edges``, and (for a
     :class:`~icwm_mj.envs.ground_truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
     ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
-    act in some, but under half, of the states)."""
+    act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
+    value at those entries) and, for ``matrix="typical"``, ``*_possible``: the same against the
+    ``possible`` graph)."""
     from .metrics import auroc, average_precision
 
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
@@ -271,6 +273,17 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[s
         keep = ~((frac > 0) & ~np.asarray(true, bool))
         t, b, sft = np.asarray(true, bool)[keep], m.binary[keep], m.soft[keep]
         out["shd_definite"] = float((t != b).sum())
+        # the spectral metric needs the whole matrix: the left-out entries take the truth's value
+        # (typical = no edge there), so whatever the mask says there is no error
+        left = ~keep
+        neutral = graph_metrics(np.where(left, np.asarray(true, float), m.soft), true,
+                                inputs=m.inputs, outputs=m.outputs)
+        out["normalized_spectral_definite"] = neutral["normalized_spectral"]
+        if matrix == "typical":          # the three readings of the truth side by side
+            poss = truth.sub("possible", m.inputs, m.outputs)
+            pm = graph_metrics(m, poss)
+            out.update(normalized_spectral_possible=pm["normalized_spectral"], shd_possible=pm["shd"],
+                       auroc_possible=pm["auroc"], true_edges_possible=float(np.asarray(poss, bool).sum()))
         out["auroc_definite"] = auroc(sft[None, :], t[None, :].astype(float))
         out["average_precision_definite"] = average_precision(sft[None, :], t[None, :].astype(float))
         out["atypical_entries"] = float((~keep).sum())

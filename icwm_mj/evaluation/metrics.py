@@ -46,24 +46,61 @@ def _pair(pred: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return p, t
 
 
-def mse(pred: np.ndarray, target: np.ndarray) -> float:
-    """Mean over transitions of the squared L2 error: (1/N) Σ_k Σ_d (ŝ_kd - s_kd)². Shapes ``(n, d)``."""
+def observed(pred: np.ndarray, target: np.ndarray, missing: float | None) -> np.ndarray:
+    """(n, d) bool: entries where neither ``pred`` nor ``target`` holds the ``missing`` sentinel
+    (all True when ``missing`` is None)."""
     p, t = _pair(pred, target)
-    return float(((p - t) ** 2).sum(axis=1).mean())
+    if missing is None:
+        return np.ones(t.shape, bool)
+    return (p != missing) & (t != missing)
 
 
-def target_variance(target: np.ndarray) -> float:
-    """σ²_D = (1/N) Σ_k Σ_d (s_kd - s̄_d)²: the MSE of the input-agnostic mean predictor."""
+def mse(pred: np.ndarray, target: np.ndarray, missing: float | None = None) -> float:
+    """Mean over transitions of the squared L2 error: (1/N) Σ_k Σ_d (ŝ_kd - s_kd)². Shapes ``(n, d)``.
+
+    With ``missing`` (the MISSING sentinel of a hidden variable), each dimension's mean runs over the
+    rows where it is observed in both (a -99 counted as a value would dominate the error: two_door's
+    partial persistence MSE was 1,413 from the ≈ 2% of rows where an agent enters or leaves view)."""
+    p, t = _pair(pred, target)
+    if missing is None:
+        return float(((p - t) ** 2).sum(axis=1).mean())
+    ok = observed(p, t, missing)
+    sq = np.where(ok, (p - t) ** 2, 0.0).sum(axis=0)
+    cnt = ok.sum(axis=0)
+    return float(np.sum(sq[cnt > 0] / cnt[cnt > 0]))
+
+
+def target_variance(target: np.ndarray, missing: float | None = None) -> float:
+    """σ²_D = (1/N) Σ_k Σ_d (s_kd - s̄_d)²: the MSE of the input-agnostic mean predictor (with
+    ``missing``: per dimension over its observed rows)."""
     _, t = _pair(target, target)
-    return float(((t - t.mean(axis=0)) ** 2).sum(axis=1).mean())
+    if missing is None:
+        return float(((t - t.mean(axis=0)) ** 2).sum(axis=1).mean())
+    total = 0.0
+    for d in range(t.shape[1]):
+        v = t[t[:, d] != missing, d]
+        total += float(v.var()) if v.size else 0.0
+    return total
 
 
-def delta_variance(pred: np.ndarray, target: np.ndarray) -> float:
+def delta_variance(pred: np.ndarray, target: np.ndarray, missing: float | None = None) -> float:
     """Δ_variance = MSE / σ²_D (equivalently 1 - R²); scale-free, 1 = the mean predictor."""
-    var = target_variance(target)
+    var = target_variance(target, missing)
     if var <= 0.0:
         raise MetricInputError("target: has zero variance, Δ_variance is undefined")
-    return mse(pred, target) / var
+    return mse(pred, target, missing) / var
+
+
+def nearest_training_distance(train: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(n_points,) Euclidean distance from each row of ``points`` to its nearest row of ``train``,
+    both ``(n, d)`` and in the same (standardized) units: how far an evaluation state lies outside
+    what the model was trained on."""
+    from scipy.spatial import cKDTree
+
+    tr, pt = np.asarray(train, np.float64), np.asarray(points, np.float64)
+    if tr.ndim != 2 or pt.ndim != 2 or tr.shape[1] != pt.shape[1] or not len(tr):
+        raise MetricInputError(f"train/points: need (n, d) arrays with one d, got {tr.shape} and {pt.shape}")
+    return cKDTree(tr).query(pt, k=1)[0]
 
 
 def rse(mse_model: float, mse_reference: float) -> float:

@@ -120,11 +120,42 @@ def inflated_share(fits: Iterable[Fit], threshold: float = THRESHOLD) -> list[di
     return out
 
 
+def c6_test(fits: Iterable[Fit], threshold: float = THRESHOLD, max_share: float = 0.2) -> list[dict]:
+    """Claim C6 as the paper states it, per model: the clouds widen out of distribution (each fit's
+    median inflation > 1: one-sided Wilcoxon signed-rank of log inflation > 0, one unit per fit, i.e.
+    per training dataset) while few dimensions inflate strongly (median share > ``threshold``x ≤
+    ``max_share``). ``verdict``: agree when both hold (p < 0.05); disagree when the clouds are
+    significantly *narrower* OOD or the share exceeds ``max_share``; else inconclusive."""
+    from scipy import stats
+
+    by: dict[str, list[Fit]] = {}
+    for f in fits:
+        by.setdefault(f.model, []).append(f)
+    out = []
+    for m, fs in sorted(by.items()):
+        li = np.log(np.array([max(float(np.median(f.inflation)), 1e-12) for f in fs]))
+        share = float(np.median([f.share_inflated(threshold) for f in fs]))
+        if li.size >= 5 and np.any(li != 0):
+            p_up = float(stats.wilcoxon(li, alternative="greater").pvalue)
+            p_down = float(stats.wilcoxon(li, alternative="less").pvalue)
+        else:
+            p_up = p_down = float("nan")
+        if np.isfinite(p_up) and p_up < 0.05 and share <= max_share:
+            v = "agree"
+        elif (np.isfinite(p_down) and p_down < 0.05) or share > max_share:
+            v = "disagree"
+        else:
+            v = "inconclusive"
+        out.append({"model": m, "n_fits": len(fs), "median_inflation": float(np.exp(np.median(li))),
+                    "p_inflates": p_up, "p_narrows": p_down, "median_share": share, "verdict": v})
+    return out
+
+
 def most_inflated(fit: Fit, k: int = 3) -> list[tuple[str, float]]:
     """The ``k`` dimensions with the largest inflation and their ratios."""
     order = np.argsort(fit.inflation)[::-1][:k]
     return [(fit.dims[i], float(fit.inflation[i])) for i in order]
 
 
-__all__ = ["THRESHOLD", "Fit", "inflated_share", "inflation_vs_sigma", "most_inflated", "sorted_profile",
+__all__ = ["THRESHOLD", "Fit", "c6_test", "inflated_share", "inflation_vs_sigma", "most_inflated", "sorted_profile",
            "width_table"]

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from icwm_mj.sweep.cells import Cell, CellStore
-from icwm_mj.sweep.profile import SweepProfile
+from icwm_mj.sweep.profile import MODEL_VARIANTS, SweepProfile
 from icwm_mj.sweep.stages import STAGE_ORDER
 
 EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
@@ -128,23 +128,25 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         data = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": n},
                                              label=f"data {env}/{obs}/n{agents}/{regime.name}/r{rep}/σ={sigma}",
                                              tags={**tags, "kind": "train"}))
-                        plan.add(Cell("baseline", {"version": 1, "_units": n}, {"train": data, **evals},
+                        plan.add(Cell("baseline", {"version": 2, "_units": n}, {"train": data, **evals},
                                       label=f"baselines {env}/{obs}/{regime.name}/r{rep}/σ={sigma}", tags=tags))
                         masks = {}
                         n_disc = min(n, p.discovery_max_transitions) if p.discovery_max_transitions else n
                         for alg in p.algorithms:
                             masks[alg] = plan.add(Cell(
-                                "discovery", {"algorithm": alg, "settings": dict(p.discovery),
+                                "discovery", {"algorithm": alg, "settings": dict(p.discovery), "version": 2,
                                               "max_transitions": p.discovery_max_transitions, "_units": n_disc},
                                 {"data": data},
                                 label=f"{alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                 tags={**tags, "algorithm": alg}))
-                            plan.add(Cell("score", {"matrix": "typical", "version": 1, "_units": 1},
+                            plan.add(Cell("score", {"matrix": "typical", "version": 2, "_units": 1},
                                           {"discovery": masks[alg], "truth": truth},
                                           label=f"score {alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                           tags={**tags, "algorithm": alg}))
                         for kind in model_kinds_at(p, sigma):
-                            mcfg = {"n_agents": agents, **p.model_config, **p.model_config_by_model.get(kind, {})}
+                            base_kind, fixed = MODEL_VARIANTS.get(kind, (kind, {}))
+                            mcfg = {"n_agents": agents, **p.model_config, **p.model_config_by_model.get(kind, {}),
+                                    **fixed}
                             epochs = p.epochs_by_model.get(kind, p.epochs)
                             tcfg = dataclasses.asdict(TrainConfig(
                                 epochs=epochs, lr=p.lr, batch_size=p.batch_size, patience=p.patience or None,
@@ -155,13 +157,13 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                                 inputs["mask"] = masks[p.model_mask]
                                 mask_kind = "binary" if kind in MASKED_BINARY else "soft"
                             mtags = {**tags, "model": kind, "mask": p.model_mask if mask_kind else "none"}
-                            cfg = {"kind": kind, "model_config": dataclasses.asdict(ModelConfig(**mcfg)),
+                            cfg = {"kind": base_kind, "model_config": dataclasses.asdict(ModelConfig(**mcfg)),
                                    "train_config": tcfg, "mask_kind": mask_kind, "val_fraction": p.val_fraction,
                                    "_units": n * epochs * p.seeds}
                             model = plan.add(Cell("model", cfg, inputs,
                                                   label=f"{kind} x{p.seeds} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                                   tags=mtags))
-                            plan.add(Cell("evaluate", {"version": 1, "_units": len(evals)}, {"model": model, **evals},
+                            plan.add(Cell("evaluate", {"version": 2, "_units": len(evals)}, {"model": model, **evals},
                                           label=f"eval {kind} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                           tags=mtags))
     return plan
@@ -174,13 +176,14 @@ DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2
     "dataset": {"give_way": 4.4e-4, "navigation": 9.5e-4, "two_door": 3.5e-4}, "truth": 2e-3, "discovery": 2e-4,
     "score": 0.5, "baseline": 3e-6, "evaluate": 1.0,
     # model: seconds per (training row x epoch x member), K = 5 batched, batch 128, measured on give_way 30k
-    "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5},
+    "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5,
+              "icwm_matrix": 3e-5, "ricwm_matrix": 4e-5},
 }
 
 
 def rate_key(cell: Cell) -> str:
     if cell.stage == "model":
-        return f"model:{cell.config['kind']}"
+        return f"model:{cell.tags.get('model', cell.config['kind'])}"
     if cell.stage == "discovery":
         return f"discovery:{cell.config['algorithm']}:{cell.tags.get('env')}"
     if cell.stage == "dataset":
@@ -215,7 +218,8 @@ def estimate(cell: Cell, rates: dict[str, float]) -> float:
         return rates[k] * units
     base = DEFAULT_RATES[cell.stage]
     if isinstance(base, dict):
-        base = base.get(cell.config["kind"] if cell.stage == "model" else cell.tags.get("env"), 1e-3)
+        base = base.get(cell.tags.get("model", cell.config["kind"]) if cell.stage == "model" else cell.tags.get("env"),
+                        1e-3)
     return base * units
 
 

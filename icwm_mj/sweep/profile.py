@@ -16,7 +16,10 @@ from pathlib import Path
 from typing import Any
 
 PROFILE_DIR = Path(__file__).resolve().parents[2] / "experiments" / "profiles"
-MODEL_KINDS = ("awm", "focus", "bcwm", "icwm", "ricwm", "cvae")
+MODEL_VARIANTS = {"icwm_matrix": ("icwm", {"gate": "matrix"}), "ricwm_matrix": ("ricwm", {"gate": "matrix"})}
+"""Sweep model names that are a kind with a fixed ModelConfig: the per-output matrix gate (the paper's
+method section, ŝ = Φ(x ⊙ C)) beside the vector gate of its appendix (``icwm`` / ``ricwm``)."""
+MODEL_KINDS = ("awm", "focus", "bcwm", "icwm", "ricwm", "cvae", *MODEL_VARIANTS)
 ALGORITHMS = ("pcmciplus", "pc")
 
 
@@ -45,7 +48,8 @@ class SweepProfile:
         obs: observation modes.
         agents: agent counts (navigation 2/3/4; others their one count).
         regimes: sample regimes (``normal``/``high``), each a :class:`Regime`.
-        models: world-model kinds trained on every σ of the sweep.
+        models: world-model kinds trained on every σ of the sweep (``icwm_matrix`` /
+            ``ricwm_matrix``: ICWM / R-ICWM with the matrix gate, :data:`MODEL_VARIANTS`).
         sigma0_models: kinds trained at σ = 0 only (FOCUS and BC-WM in the paper).
         seeds: ensemble members K per (dataset, model, mask) cell; member k has seed ``seed + k``.
         seed: base seed of datasets, ground truth and models.

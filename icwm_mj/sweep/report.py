@@ -11,13 +11,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 from icwm_mj.sweep.results import Results
 from icwm_mj.sweep.stages import STAGE_ORDER
-from icwm_mj.sweep.stats import stratified_spearman, verdict
+from icwm_mj.sweep.stats import dataset_units, paired_wilcoxon, stratified_spearman, verdict
 
 ALPHA = 0.05
 
@@ -64,143 +63,226 @@ def stage_times(plan: Plan, store: CellStore) -> dict[str, dict[str, float]]:
 
 
 # ---------------------------------------------------------------------- claims
+TRUTHS = (("typical", "normalized_spectral"), ("definite", "normalized_spectral_definite"),
+          ("possible", "normalized_spectral_possible"))
+"""The three readings of the ground truth C3 is scored against: edges acting in ≥ half of the states
+(typical), with the entries acting in fewer left out (definite), every edge that ever acted (possible)."""
+MASKED = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix")
+
+
+def _combine(verdicts: list[str]) -> str:
+    """One verdict from several independent parts: all equal -> that; any disagree -> disagree; else
+    inconclusive."""
+    vs = [v for v in verdicts if v != "out of reach"] or verdicts
+    if not vs:
+        return "inconclusive"
+    if len(set(vs)) == 1:
+        return vs[0]
+    return "disagree" if "disagree" in vs else "inconclusive"
+
+
 def claim_c3(r: Results) -> dict[str, Any]:
-    d = r.where(row_kind="discovery", metric="normalized_spectral")
-    d = d.mask(d["sigma"] > 0)
-    if len(d) < 3:
+    """Graph error falls with σ: per algorithm and truth reading, one point per dataset (σ > 0), the
+    within-(obs, regime, agents) Spearman pooled, σ shuffled within groups."""
+    lines = ["| algorithm | truth | graph error at each σ (median over replicates) | pooled ρ(σ, error) | p | "
+             "n datasets / groups | verdict |", "|---|---|---|---|---|---|---|"]
+    verdicts, out = {}, {}
+    for alg in r.where(row_kind="discovery").unique("mask"):
+        for truth, metric in TRUTHS:
+            d = r.where(row_kind="discovery", metric=metric, mask=alg)
+            d = d.mask((d["sigma"] > 0) & np.isfinite(d["value"]))
+            if len(d) < 3:
+                continue
+            res = stratified_spearman(d["sigma"], d["value"], list(zip(d["obs"], d["regime"], d["agents"])))
+            v = verdict(res.rho, res.p, -1)
+            if truth == "typical":
+                verdicts[alg] = v
+            out[(alg, truth)] = {"rho": res.rho, "p": res.p, "n": res.n}
+            sig = sorted(set(d["sigma"]))
+            vals = ", ".join(f"{x:g}: {_fmt(np.median(d.where(sigma=x)['value']))}" for x in sig)
+            lines.append(f"| {alg} | {truth} | {vals} | {_fmt(res.rho, 2)} | {_fmt(res.p)} | {res.n} / {res.groups} | "
+                         f"{v} |")
+    if not verdicts:
         return {"verdict": "inconclusive", "text": "no discovery rows at σ > 0."}
-    keys = list(zip(d["obs"], d["regime"], d["agents"], d["mask"]))
-    res = stratified_spearman(d["sigma"], d["value"], keys)
-    lines = ["| obs | regime | agents | algorithm | graph error at each σ (low → high) | Spearman ρ(σ, error) |",
-             "|---|---|---|---|---|---|"]
-    for (obs, regime, agents, alg), g in d.groups("obs", "regime", "agents", "mask"):
-        sig = sorted(set(g["sigma"]))
-        vals = ", ".join(f"{s:g}: {_fmt(np.median(g.where(sigma=s)['value']))}" for s in sig)
-        lines.append(f"| {obs} | {regime} | {agents} | {alg} | {vals} | "
-                     f"{_fmt(res.per_group.get(str((obs, regime, agents, alg)), float('nan')), 2)} |")
-    v = verdict(res.rho, res.p, -1)
-    text = (f"Within-group Spearman of σ and graph error (normalized spectral distance to the ground truth's "
-            f"typical graph), groups = (obs, regime, agents, algorithm), pooled ρ = {_fmt(res.rho, 2)} over "
-            f"{res.n} datasets in {res.groups} groups, permutation p = {_fmt(res.p)} (σ shuffled within "
-            f"groups). Expected: ρ < 0.\n\n" + "\n".join(lines))
-    return {"verdict": v, "text": text, "rho": res.rho, "p": res.p}
+    v = _combine(list(verdicts.values()))
+    text = ("Unit: one training dataset (replicates are independent collection seeds); PC and PCMCI+ are tested "
+            "separately (two algorithms on one dataset are not two units). Statistic: Spearman ρ of σ and the "
+            "normalized spectral distance to the ground truth within (obs, regime, agents) groups, pooled as the "
+            "n-weighted mean, permutation p (σ shuffled within groups). Expected ρ < 0. The verdict per algorithm "
+            "is read on the `typical` truth; `definite` and `possible` are beside it so a rare real mechanism "
+            "(walls, contacts) neither counts as an error nor hides one.\n\n" + "\n".join(lines))
+    tests = {f"{a}/{t}": x for (a, t), x in out.items()}
+    return {"verdict": v, "text": text, "per_algorithm": verdicts, "tests": tests}
 
 
-def claim_c4(r: Results, sweep_models: list[str]) -> dict[str, Any]:
-    a = r.where(row_kind="model", eval_set="adversarial", metric="delta_variance")
-    a = a.mask((a["member"] >= 0) & (a["sigma"] > 0) & np.isfinite(a["value"]))
-    a = a.where(model=sweep_models)
-    if len(a) < 3:
-        return {"verdict": "inconclusive", "text": "no adversarial model rows at σ > 0."}
-    keys = list(zip(a["obs"], a["regime"], a["agents"], a["model"]))
-    res = stratified_spearman(a["sigma"], a["value"], keys)
-    v1 = verdict(res.rho, res.p, -1)
-    lines = ["| obs | regime | model | median Δ_var at lowest σ | at highest σ | fold (low / high) | ρ(σ, Δ_var) |",
-             "|---|---|---|---|---|---|---|"]
-    folds = []
-    for (obs, regime, agents, model), g in a.groups("obs", "regime", "agents", "model"):
-        sig = sorted(set(g["sigma"]))
-        lo, hi = np.median(g.where(sigma=sig[0])["value"]), np.median(g.where(sigma=sig[-1])["value"])
-        fold = lo / hi if hi > 0 else float("nan")
-        folds.append(fold)
-        lines.append(f"| {obs} | {regime} | {model} | {_fmt(lo)} | {_fmt(hi)} | {_fmt(fold, 2)} | "
-                     f"{_fmt(res.per_group.get(str((obs, regime, agents, model)), float('nan')), 2)} |")
-    part1 = (f"**(a) adversarial error falls with σ.** Within-group Spearman of σ and adversarial "
-             f"Δ_variance (= MSE / Var), groups = (obs, regime, agents, model), one point per seed: pooled ρ = "
-             f"{_fmt(res.rho, 2)} over {res.n} points in {res.groups} groups, permutation p = {_fmt(res.p)}. "
-             f"Largest fold from the lowest to the highest σ: {_fmt(np.nanmax(folds) if folds else np.nan, 2)}x "
-             f"(the paper: up to two orders of magnitude). Verdict (a): **{v1}**.\n\n" + "\n".join(lines))
-    # (b) ICWM / R-ICWM lowest at high σ
-    top = max(a["sigma"])
-    h = a.where(sigma=top)
-    best_lines, wins, n_groups = [], 0, 0
-    for (obs, regime), g in h.groups("obs", "regime"):
-        med = {m: float(np.median(g.where(model=m)["value"])) for m in sweep_models if len(g.where(model=m))}
+def _reach(units: list[dict]) -> tuple[bool, float]:
+    """(in reach, median MSE / persistence MSE) of a group of units: a trend is read only where the
+    models beat ŝ_{t+1} = s_t."""
+    ratio = float(np.nanmedian([u["ratio"] for u in units])) if units else float("nan")
+    return bool(np.isfinite(ratio) and ratio < 1.0), ratio
+
+
+def _groups(units: list[dict], *keys: str) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for u in units:
+        out.setdefault(tuple(u[k] for k in keys), []).append(u)
+    return dict(sorted(out.items(), key=lambda kv: tuple(str(x) for x in kv[0])))
+
+
+def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial") -> dict[str, Any]:
+    units = [u for u in dataset_units(r, eval_set=eval_set) if u["sigma"] > 0 and u["model"] in sweep_models
+             and np.isfinite(u["value"])]
+    if len(units) < 3:
+        return {"verdict": "inconclusive", "text": f"no {eval_set} model rows at σ > 0."}
+    lines = ["| obs | regime | model | Δ_var at lowest σ | at highest σ | MSE / persistence (median) | linear / "
+             "persistence | ρ(σ, Δ_var) | n | in reach |", "|---|---|---|---|---|---|---|---|---|---|"]
+    reach_units, out_of_reach = [], []
+    for (obs, regime, _agents, model), g in _groups(units, "obs", "regime", "agents", "model").items():
+        ok, ratio = _reach(g)
+        sig = sorted({u["sigma"] for u in g})
+        lo = np.median([u["value"] for u in g if u["sigma"] == sig[0]])
+        hi = np.median([u["value"] for u in g if u["sigma"] == sig[-1]])
+        one = stratified_spearman([u["sigma"] for u in g], [u["value"] for u in g], [0] * len(g))
+        lin = float(np.nanmedian([u["linear_ratio"] for u in g]))
+        lines.append(f"| {obs} | {regime} | {model} | {_fmt(lo)} | {_fmt(hi)} | {_fmt(ratio)} | {_fmt(lin)} | "
+                     f"{_fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
+        (reach_units if ok else out_of_reach).extend(g if ok else [(obs, regime, model, ratio)])
+    n_groups = len(_groups(units, "obs", "regime", "agents", "model"))
+    if reach_units:
+        res = stratified_spearman([u["sigma"] for u in reach_units], [u["value"] for u in reach_units],
+                                  [(u["obs"], u["regime"], u["agents"], u["model"]) for u in reach_units])
+        v1 = verdict(res.rho, res.p, -1)
+        stat = (f"pooled ρ = {_fmt(res.rho, 2)}, permutation p = {_fmt(res.p)}, n = {res.n} datasets × models in "
+                f"{res.groups} groups")
+    else:
+        v1, stat = "out of reach", "no group beats persistence"
+    worst = max((x[3] for x in out_of_reach), default=float("nan"))
+    part1 = (f"**(a) {eval_set} error falls with σ.** Unit: one (training dataset, model), its ensemble members "
+             f"averaged. Baselines first: a (obs, regime, model) group enters the test only if its median MSE is "
+             f"below persistence's on this set; {len(out_of_reach)} of {n_groups} groups are out of reach (their "
+             f"models lose to ŝ_{{t+1}} = s_t, up to {_fmt(worst, 3)}×), so their σ trend is not read. Within-group "
+             f"Spearman of σ and Δ_variance over the groups in reach: {stat}. Expected ρ < 0. Verdict (a): "
+             f"**{v1}**.\n\n" + "\n".join(lines))
+    # (b) the masked models against AWM at the highest σ, paired by dataset
+    top = max(u["sigma"] for u in units)
+    h = [u for u in units if u["sigma"] == top]
+    by = {(u["dataset"], u["model"]): u for u in h}
+    ok_top, ratio_top = _reach(h)
+    rows_b, best_lines, wins, n_groups_b = [], [], 0, 0
+    tests = {}
+    for m in [m for m in MASKED if m in sweep_models]:
+        pairs = [(by[(d, m)]["value"], by[(d, "awm")]["value"]) for d, mm in by if mm == m and (d, "awm") in by]
+        t = paired_wilcoxon([a for a, _ in pairs], [b for _, b in pairs])
+        tests[m] = t
+        rows_b.append(f"| {m} | {_fmt(t.ratio, 3)} | {_fmt(t.p)} | {t.n} |" + (" identical in every pair |"
+                                                                                   if t.identical else " |"))
+    for (obs, regime), g in _groups(h, "obs", "regime").items():
+        med = {m: float(np.median([u["value"] for u in g if u["model"] == m])) for m in sweep_models
+               if any(u["model"] == m for u in g)}
         if not med:
             continue
-        n_groups += 1
+        n_groups_b += 1
         best = min(med, key=med.get)
-        wins += best in ("icwm", "ricwm")
-        ranked = ", ".join(f"{m} {_fmt(v)}" for m, v in sorted(med.items(), key=lambda kv: kv[1]))
-        best_lines.append(f"{obs}/{regime}: best {best} ({ranked})")
-    pairs = []
-    for (_obs, _regime, _seed), g in h.groups("obs", "regime", "seed"):
-        ic, aw = g.where(model="icwm")["value"], g.where(model="awm")["value"]
-        if len(ic) == 1 and len(aw) == 1 and ic[0] > 0 and aw[0] > 0:
-            pairs.append(np.log(ic[0] / aw[0]))
-    if len(pairs) >= 5 and np.any(np.asarray(pairs) != 0):
-        w = stats.wilcoxon(pairs)
-        ratio, pw = float(np.exp(np.median(pairs))), float(w.pvalue)
-    else:
-        ratio, pw = float(np.exp(np.median(pairs))) if pairs else float("nan"), float("nan")
-    if n_groups and wins == n_groups and np.isfinite(pw) and pw < ALPHA and ratio < 1:
+        wins += best in MASKED
+        best_lines.append(f"{obs}/{regime}: best {best} (" + ", ".join(
+            f"{m} {_fmt(v)}" for m, v in sorted(med.items(), key=lambda kv: kv[1])) + ")")
+    t_icwm = tests.get("icwm")
+    if not ok_top:
+        v2 = "out of reach"
+    elif t_icwm is not None and np.isfinite(t_icwm.p) and t_icwm.p < ALPHA and t_icwm.ratio < 1 \
+            and wins == n_groups_b:
         v2 = "agree"
-    elif np.isfinite(pw) and pw < ALPHA and ratio > 1:
+    elif t_icwm is not None and np.isfinite(t_icwm.p) and t_icwm.p < ALPHA and t_icwm.ratio > 1:
         v2 = "disagree"
     else:
         v2 = "inconclusive"
-    part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** ICWM or R-ICWM has the lowest median "
-             f"adversarial Δ_variance in {wins} of {n_groups} (obs, regime) groups: " + "; ".join(best_lines) +
-             f". Paired ICWM vs AWM (same obs, regime, seed): median ratio {_fmt(ratio, 3)}, two-sided Wilcoxon "
-             f"signed-rank p = {_fmt(pw)} over {len(pairs)} pairs" +
-             (" (ICWM's and AWM's errors are identical in every pair)"
-              if pairs and np.allclose(pairs, 0.0, atol=1e-9) else "") +
-             f". Verdict (b): **{v2}** (agree needs ICWM/R-ICWM "
-             f"best in every group and ICWM significantly below AWM).")
-    overall = v1 if v1 == v2 else ("disagree" if "disagree" in (v1, v2) else "inconclusive")
+    part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** At this σ the models' median MSE is "
+             f"{_fmt(ratio_top, 3)}× persistence's ({'in reach' if ok_top else 'out of reach: not read'}). A masked "
+             f"model has the lowest median {eval_set} Δ_variance in {wins} of {n_groups_b} (obs, regime) groups: "
+             + "; ".join(best_lines) + ". Each masked model against AWM trained on the same dataset (unit: dataset, "
+             "members averaged; two-sided Wilcoxon signed-rank on log ratios):\n\n"
+             "| model | median ratio to AWM | p | n datasets | |\n|---|---|---|---|---|\n" + "\n".join(rows_b) +
+             f"\n\nVerdict (b): **{v2}** (agree needs the models in reach, ICWM significantly below AWM and a masked "
+             f"model best in every group).")
+    overall = v1 if v1 == v2 else _combine([v1, v2])
     return {"verdict": overall, "text": part1 + "\n\n" + part2, "parts": {"a": v1, "b": v2}}
 
 
-def claim_c5(r: Results) -> dict[str, Any]:
-    from icwm_mj.viz.sweep import common_cause_table
-
-    table = common_cause_table(r)
-    if not table:
-        return {"verdict": "inconclusive", "text": "no adversarial rows with a graph error."}
-    lines = ["| model | ρ before (cells = obs × model, σ pooled) | p | ρ after (cells = obs × model × σ) | p | "
-             "points / cells after |", "|---|---|---|---|---|---|"]
-    for t in table:
-        b, a = t["before"], t["after"]
-        lines.append(f"| {t['model']} | {_fmt(b.rho, 2)} | {_fmt(b.p)} | {_fmt(a.rho, 2)} | {_fmt(a.p)} | "
-                     f"{a.n} / {a.groups} |")
-    allrow = next(t for t in table if t["model"] == "all")
-    awm = next((t for t in table if t["model"] == "awm"), None)
+def claim_c5(r: Results, eval_set: str = "adversarial") -> dict[str, Any]:
+    """The graph-error association is σ's common cause: per model, Spearman(graph error of the training
+    dataset's PCMCI+ graph, the model's error), one point per dataset; 'before' within (obs, regime,
+    agents) pooling σ, 'after' within (obs, regime, agents, σ), i.e. across replicates only."""
+    units = [u for u in dataset_units(r, eval_set=eval_set) if np.isfinite(u["graph_error"])
+             and np.isfinite(u["value"]) and u["sigma"] > 0]
+    if not units:
+        return {"verdict": "inconclusive", "text": f"no {eval_set} rows with a graph error."}
+    lines = ["| model | ρ before (σ pooled) | p | n | ρ after (within σ, across replicates) | p | n / cells | "
+             "MSE / persistence | in reach |", "|---|---|---|---|---|---|---|---|---|"]
+    table = {}
+    for model in sorted({u["model"] for u in units}) + ["all"]:
+        g = units if model == "all" else [u for u in units if u["model"] == model]
+        x, y = [u["graph_error"] for u in g], [u["value"] for u in g]
+        gb = [(u["obs"], u["regime"], u["agents"], u["model"]) for u in g]
+        ga = [(u["obs"], u["regime"], u["agents"], u["model"], u["sigma"]) for u in g]
+        before, after = stratified_spearman(x, y, gb), stratified_spearman(x, y, ga)
+        ok, ratio = _reach(g)
+        table[model] = {"before": before, "after": after, "reach": ok, "ratio": ratio}
+        lines.append(f"| {model} | {_fmt(before.rho, 2)} | {_fmt(before.p)} | {before.n} | {_fmt(after.rho, 2)} | "
+                     f"{_fmt(after.p)} | {after.n} / {after.groups} | {_fmt(ratio, 3)} | {'yes' if ok else 'no'} |")
+    allrow, awm = table["all"], table.get("awm")
     before, after = allrow["before"], allrow["after"]
-    masked_after = [rho for t in table if t["model"] not in ("all", "awm") for rho in t["after"].per_group.values()]
-    awm_after = list(awm["after"].per_group.values()) if awm else []
-    mw = (float(stats.mannwhitneyu(awm_after, masked_after).pvalue)
-          if len(awm_after) >= 2 and len(masked_after) >= 2 else float("nan"))
     enough = after.groups >= 4 and after.n >= 20
-    if (before.p < ALPHA and before.rho > 0 and enough and after.p >= ALPHA and abs(after.rho) < 0.2
+    if not allrow["reach"]:
+        v = "out of reach"
+    elif (before.p < ALPHA and before.rho > 0 and enough and after.p >= ALPHA and abs(after.rho) < 0.2
             and awm is not None and awm["before"].p < ALPHA and awm["before"].rho > 0):
         v = "agree"
     elif enough and after.p < ALPHA and after.rho > 0:
         v = "disagree"
     else:
         v = "inconclusive"
-    text = ("Spearman of the graph error of each model's training dataset (PCMCI+ graph; AWM never sees it) and "
-            "its adversarial Δ_variance, within cells, pooled as the n-weighted mean ρ with a within-cell "
-            "permutation p (the paper's cell: env, observation, σ, architecture; its pooled values: +0.59 before, "
-            "-0.01 after, AWM +0.69). Within a σ cell graph error varies only across sample regimes and "
-            "replicates, so the 'after' test has few points per cell here.\n\n" + "\n".join(lines) +
-            f"\n\nPer-cell 'after' ρ, AWM vs graph-informed models: Mann-Whitney p = {_fmt(mw)}. "
-            f"Agree needs a significant positive ρ before, |ρ| < 0.2 and p ≥ {ALPHA} after with ≥ 4 cells and "
-            f"≥ 20 points, and AWM showing the 'before' association too; disagree: a significant positive ρ after.")
+    text = (f"Unit: one (training dataset, model) on the {eval_set} set, members averaged; the graph error is the "
+            "normalized spectral distance of the dataset's PCMCI+ graph (AWM never sees it: the placebo). 'Before' "
+            "pools σ within (obs, regime, agents, model); 'after' fixes σ too, so only the independent replicates "
+            "of one cell vary (the paper's cell: env, observation, σ, architecture; its pooled values +0.59 before, "
+            "-0.01 after, AWM +0.69). Pooled within-cell ρ with a within-cell permutation p.\n\n" + "\n".join(lines) +
+            f"\n\nAgree needs the models to beat persistence on this set, a significant positive ρ before, |ρ| < 0.2 "
+            f"and p ≥ {ALPHA} after with ≥ 4 cells and ≥ 20 units, and AWM showing the 'before' association too; "
+            "disagree: a significant positive ρ after.")
     return {"verdict": v, "text": text}
 
 
 def baseline_section(r: Results) -> str:
-    a = r.where(row_kind="model", eval_set="adversarial", metric="persistence_ratio")
-    a = a.mask(a["member"] >= 0)
-    if not len(a):
-        return "No model rows yet."
-    lines = ["| obs | regime | σ | model | MSE / persistence MSE (median over seeds) | linear / persistence |",
-             "|---|---|---|---|---|---|"]
-    for (obs, regime, sigma, model), g in a.groups("obs", "regime", "sigma", "model"):
-        lines.append(f"| {obs} | {regime} | {sigma:g} | {model} | {_fmt(np.nanmedian(g['value']))} | "
-                     f"{_fmt(np.nanmedian(g['linear']))} |")
-    return ("Adversarial set, every model beside the two baselines of the same training dataset "
-            "(< 1 beats ŝ_{t+1} = s_t):\n\n" + "\n".join(lines))
+    """Every evaluation set: the models' median MSE / persistence MSE per σ beside the linear fit's."""
+    out = []
+    for es in r.where(row_kind="model").unique("eval_set"):
+        units = dataset_units(r, eval_set=es)
+        if not units:
+            continue
+        lines = [f"**{es}** (unit: dataset, members averaged; < 1 beats ŝ_{{t+1}} = s_t)", "",
+                 "| obs | regime | σ | model | MSE / persistence (median) | linear / persistence | n datasets |",
+                 "|---|---|---|---|---|---|---|"]
+        for (obs, regime, sigma, model), g in _groups(units, "obs", "regime", "sigma", "model").items():
+            lines.append(f"| {obs} | {regime} | {sigma:g} | {model} | {_fmt(np.nanmedian([u['ratio'] for u in g]))} | "
+                         f"{_fmt(np.nanmedian([u['linear_ratio'] for u in g]))} | {len(g)} |")
+        out.append("\n".join(lines))
+    return "\n\n".join(out) if out else "No model rows yet."
+
+
+def coverage_section(r: Results) -> str:
+    """Median standardized distance from each evaluation state to its nearest training state, per σ."""
+    c = r.where(row_kind="coverage", metric="nn_distance_median")
+    if not len(c):
+        return "No coverage rows (baseline cells of this version) yet."
+    sets = c.unique("eval_set")
+    lines = ["Distance from each evaluation state to its nearest training state, over the physical state columns "
+             "standardized by the training sd (median over the set's states; median over replicates). A set the "
+             "training data do not reach is where a world model extrapolates.", "",
+             "| obs | regime | σ | " + " | ".join(sets) + " |", "|---|---|---|" + "---|" * len(sets)]
+    for (obs, regime, sigma), g in c.groups("obs", "regime", "sigma"):
+        vals = [_fmt(np.median(g.where(eval_set=es)["value"])) if len(g.where(eval_set=es)) else "–" for es in sets]
+        lines.append(f"| {obs} | {regime} | {sigma:g} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
 
 
 def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path, figures: dict[str, list[Path]],
@@ -217,7 +299,13 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
     per_run = ", ".join(f"{x.get('wall_seconds', 0) / 60:.1f} min" + (" (killed)" if x.get("killed") else "")
                         + (" (still running or interrupted: no end record; counted to its last sign of life)"
                            if x.get("open") else "") for x in runs)
-    out = [f"# {p.env} — profile `{p.name}`", "",
+    smoke = p.name == "smoke" or p.epochs < 10
+    out = [f"# {p.env} — profile `{p.name}`", ""]
+    if smoke:
+        out += [f"> **Smoke run: not a finding.** {p.epochs} epochs on tiny datasets: these numbers exercise the "
+                "pipeline end to end and say nothing about the paper's claims; read the verdicts below as a format "
+                "check. The paper-size results are under `results/ENV/`.", ""]
+    out += [
            f"Command: `{command}`  ",
            f"Code: commit `{_git_commit()}`; {_versions()}  ",
            f"Status: **{'complete' if complete else 'PARTIAL'}** — {done_cells} of {total_cells} cells done.  ",
@@ -263,13 +351,15 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
               ("C4 — adversarial error falls with σ; ICWM / R-ICWM lowest at high σ", claim_c4(r, sweep_models)),
               ("C5 — the graph–error association is σ's common cause (vanishes within σ cells; AWM shows it too)",
                claim_c5(r))]
-    out += ["", "## Claims", "", "| claim | verdict |", "|---|---|"]
+    out += ["", "## Claims", "",
+            f"Replicates: {p.replicates} independent training datasets per (obs, regime, σ); K = {p.seeds} "
+            "ensemble member(s) each, averaged into one unit per dataset.", "", "| claim | verdict |", "|---|---|"]
     out += [f"| {t} | **{c['verdict']}** |" for t, c in claims]
     if not complete:
         out += ["", "_The sweep is partial: the verdicts use only the finished cells._"]
     for t, c in claims:
         out += ["", f"### {t}", "", c["text"], "", f"Verdict: **{c['verdict']}**."]
-    out += ["", "## Baselines", "", baseline_section(r)]
+    out += ["", "## Baselines", "", baseline_section(r), "", "## Coverage", "", coverage_section(r)]
     for title, md in extra_sections:
         out += ["", f"## {title}", "", md]
     out += ["", "## Figures", ""]

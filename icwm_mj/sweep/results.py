@@ -11,6 +11,8 @@ One row per (cell, evaluation set, metric): ``row_kind`` says which cell made it
   the ``score`` cell of that discovery cell.
 * ``discovery`` rows — a ``score`` cell (a discovery cell's graph against the ground truth):
   ``mask`` is the algorithm, ``metric`` a graph metric, ``cell`` the score cell.
+* ``coverage`` rows — a ``baseline`` cell: the median / 90th percentile (``nn_distance_median`` /
+  ``_p90``) over an evaluation set's states of the standardized distance to the nearest training state.
 * ``analysis:NAME`` rows — appended by analyses through :class:`icwm_mj.sweep.SweepContext`.
 
 Metrics: ``mse`` (Σ over dims, mean over transitions), ``delta_variance`` (MSE / Var of the
@@ -37,8 +39,12 @@ from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 
 MODEL_METRICS = ("mse", "delta_variance", "rel_sigma05", "persistence_ratio")
-GRAPH_METRICS = ("normalized_spectral", "normalized_spectral_binary", "shd", "l1_shd", "frobenius", "auroc",
+GRAPH_METRICS = ("normalized_spectral", "normalized_spectral_definite", "normalized_spectral_possible", "shd",
+                 "shd_definite", "shd_possible", "l1_shd", "frobenius", "auroc", "auroc_definite", "auroc_possible",
                  "average_precision")
+"""Graph scores in the table: against the truth's ``typical`` graph (no suffix), ``definite`` (the entries
+that act in some but under half of the states left out) and ``possible`` (every edge that ever acted).
+Binary Frobenius (= √SHD) and the binary spectral distance are not repeated here."""
 
 SCHEMA = pa.schema([
     ("row_kind", pa.string()), ("env", pa.string()), ("obs", pa.string()), ("agents", pa.int64()),
@@ -90,8 +96,16 @@ def build_rows(plan: Plan, store: CellStore) -> list[dict[str, Any]]:
     base: dict[tuple[str, str, str], dict] = {}       # (dataset key, eval set, baseline) -> row
     for c in plan.select("baseline"):
         if store.is_done(c):
+            t = c.tags
             for r in _json(store.path(c) / "rows.json"):
                 base[(c.inputs["train"], r["eval_set"], r["baseline"])] = r
+                if r["baseline"] == "coverage":
+                    for m in ("median", "p90"):
+                        rows.append(_row(row_kind="coverage", env=t["env"], obs=t["obs"], agents=t["agents"],
+                                         regime=t["regime"], replicate=t["replicate"], transitions=t["transitions"],
+                                         sigma=t["sigma"], eval_set=r["eval_set"], metric=f"nn_distance_{m}",
+                                         value=float(r[m]), n=r["n"], cell=c.key, dataset=c.inputs["train"],
+                                         extra=json.dumps({"columns": r["columns"]})))
     evals = []
     for c in plan.select("evaluate"):
         if store.is_done(c):
@@ -106,7 +120,7 @@ def build_rows(plan: Plan, store: CellStore) -> list[dict[str, Any]]:
             ref[(t["obs"], t["agents"], t["regime"], t["replicate"], t["model"], r["member"], r["eval_set"])] = r["mse"]
     base_ref: dict[tuple, float] = {}
     for (dkey, es, bname), r in base.items():
-        if dkey in plan and plan[dkey].tags.get("sigma") == 0.5:
+        if bname != "coverage" and dkey in plan and plan[dkey].tags.get("sigma") == 0.5:
             t = plan[dkey].tags
             base_ref[(t["obs"], t["agents"], t["regime"], t["replicate"], bname, es)] = r["mse"]
     for c, mc, r in evals:

@@ -198,10 +198,30 @@ def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
 
 
 def _error_row(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
-    from icwm_mj.evaluation.metrics import mse, target_variance
+    """MSE, target variance and Δ_variance over observed entries only (MISSING excluded, counted)."""
+    from icwm_mj.envs.schema import MISSING
+    from icwm_mj.evaluation.metrics import mse, observed, target_variance
 
-    m, v = mse(pred, target), target_variance(target)
-    return {"mse": m, "target_var": v, "delta_variance": m / v if v > 0 else float("nan")}
+    m, v = mse(pred, target, MISSING), target_variance(target, MISSING)
+    return {"mse": m, "target_var": v, "delta_variance": m / v if v > 0 else float("nan"),
+            "excluded": int((~observed(pred, target, MISSING)).sum())}
+
+
+def coverage_rows(train, test, eval_set: str) -> list[dict[str, Any]]:
+    """How far the evaluation states lie from the training states: the distance from each evaluation
+    state to its nearest training state, over the physical state columns observed everywhere in both
+    (positions, velocities, headings, doors), each standardized by its training sd."""
+    from icwm_mj.envs.schema import MISSING
+    from icwm_mj.evaluation.metrics import nearest_training_distance
+    from icwm_mj.models.derived import DerivedOutputs
+
+    phys = DerivedOutputs(tuple(train.state_names)).physical
+    cols = [k for k in phys if not (train.states[:, k] == MISSING).any() and not (test.states[:, k] == MISSING).any()]
+    mu, sd = train.states[:, cols].mean(axis=0), train.states[:, cols].std(axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    d = nearest_training_distance((train.states[:, cols] - mu) / sd, (test.states[:, cols] - mu) / sd)
+    return [{"eval_set": eval_set, "baseline": "coverage", "n": int(test.n), "median": float(np.median(d)),
+             "p90": float(np.quantile(d, 0.9)), "columns": [train.state_names[k] for k in cols]}]
 
 
 def stage_evaluate(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
@@ -237,6 +257,7 @@ def stage_baseline(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[st
         test = load_cell_dataset(inputs[name]).transitions()
         for bname, pred in (("persistence", persistence(test.states)), ("linear", ridge.predict_dataset(test))):
             rows.append({"eval_set": name, "baseline": bname, "n": int(test.n), **_error_row(pred, test.next_states)})
+        rows += coverage_rows(tr, test, name)
     atomic_write_text(folder / "rows.json", json.dumps(rows, indent=1))
     return {"rows": len(rows), "linear": "icwm_mj.evaluation.baselines.Ridge"}
 

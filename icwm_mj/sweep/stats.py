@@ -5,6 +5,9 @@
   y within each group (so the between-group differences the paper calls Simpson's paradox never
   enter). This is the paper's "within-cell Spearman".
 * :func:`verdict` — agree / disagree / inconclusive from a sign expectation and a p-value.
+* :func:`dataset_units` — one unit per (training dataset, model): the claims' independent unit. The K
+  members of one ensemble share their dataset, so they are averaged, never counted as K points.
+* :func:`paired_wilcoxon` — a paired log-ratio test over datasets (e.g. ICWM vs AWM on each dataset).
 """
 
 from __future__ import annotations
@@ -78,3 +81,59 @@ def verdict(effect: float, p: float, expect_sign: int, alpha: float = 0.05) -> s
     if p < alpha and np.sign(effect) == -expect_sign:
         return "disagree"
     return "inconclusive"
+
+
+UNIT_KEYS = ("obs", "regime", "agents", "sigma", "replicate", "model", "dataset")
+
+
+def dataset_units(r, *, eval_set: str, metric: str = "delta_variance") -> list[dict]:
+    """One dict per (training dataset, model) on ``eval_set``: ``value`` (the metric averaged over the
+    ensemble's members), ``ratio`` (MSE / persistence MSE, members averaged), ``linear_ratio`` (the linear
+    fit's), ``graph_error``, ``members`` and the keys of :data:`UNIT_KEYS`. ``r`` is a
+    :class:`icwm_mj.sweep.results.Results`."""
+    rows = r.where(row_kind="model", eval_set=eval_set)
+    rows = rows.mask(rows["member"] >= 0)
+    acc: dict[tuple, dict] = {}
+    for i in range(len(rows)):
+        key = tuple(rows[k][i] for k in UNIT_KEYS)
+        u = acc.setdefault(key, {**dict(zip(UNIT_KEYS, key)), "eval_set": eval_set, "_v": [], "_r": [], "_l": [],
+                                 "graph_error": float(rows["graph_error"][i])})
+        m = rows["metric"][i]
+        if m == metric:
+            u["_v"].append(rows["value"][i])
+        elif m == "persistence_ratio":
+            u["_r"].append(rows["value"][i])
+            u["_l"].append(rows["linear"][i])
+    out = []
+    for u in acc.values():
+        v, ra, li = (np.asarray(u.pop(k), float) for k in ("_v", "_r", "_l"))
+        if not v.size:
+            continue
+        u.update(value=float(np.mean(v)), members=int(v.size),
+                 ratio=float(np.mean(ra)) if ra.size else float("nan"),
+                 linear_ratio=float(np.mean(li)) if li.size else float("nan"))
+        out.append(u)
+    return out
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """Paired comparison over datasets: median ratio a / b, two-sided Wilcoxon signed-rank p on
+    log(a / b), n pairs (NaN p when fewer than 5 pairs or every pair equal)."""
+
+    ratio: float
+    p: float
+    n: int
+    identical: bool
+
+
+def paired_wilcoxon(a: Sequence[float], b: Sequence[float]) -> PairedTest:
+    """:class:`PairedTest` of positive paired values ``a`` and ``b`` (one pair per dataset)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
+    d = np.log(a[ok] / b[ok])
+    if not d.size:
+        return PairedTest(float("nan"), float("nan"), 0, False)
+    identical = bool(np.allclose(d, 0.0, atol=1e-12))
+    p = float(stats.wilcoxon(d).pvalue) if d.size >= 5 and not identical else float("nan")
+    return PairedTest(float(np.exp(np.median(d))), p, int(d.size), identical)

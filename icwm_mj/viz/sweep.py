@@ -150,17 +150,21 @@ def fig3_error_vs_graph(r: Results, folder: Path, metric: str = "delta_variance"
 
 
 def common_cause_table(r: Results, metric: str = "delta_variance") -> list[dict]:
-    """Per model: within-cell Spearman(graph error, adversarial error) with cells = (obs, model)
-    pooling σ and regime ("before"), and cells = (obs, model, σ) ("after conditioning on σ")."""
-    a = _member_rows(r.where(row_kind="model", eval_set="adversarial", metric=metric))
-    a = a.mask(np.isfinite(a["graph_error"]) & np.isfinite(a["value"]))
+    """Per model: within-cell Spearman(graph error, adversarial error), one point per training dataset
+    (members averaged), cells = (obs, regime, model) pooling σ ("before") and (obs, regime, model, σ),
+    i.e. across replicates only ("after conditioning on σ")."""
+    from icwm_mj.sweep.stats import dataset_units
+
+    units = [u for u in dataset_units(r, eval_set="adversarial", metric=metric)
+             if np.isfinite(u["graph_error"]) and np.isfinite(u["value"]) and u["sigma"] > 0]
     out = []
-    for m in _models(a) + ["all"]:
-        g = a if m == "all" else a.where(model=m)
-        if not len(g):
+    for m in sorted({u["model"] for u in units}) + ["all"]:
+        g = units if m == "all" else [u for u in units if u["model"] == m]
+        if not g:
             continue
-        before = stratified_spearman(g["graph_error"], g["value"], list(zip(g["obs"], g["model"])))
-        after = stratified_spearman(g["graph_error"], g["value"], list(zip(g["obs"], g["model"], g["sigma"])))
+        x, y = [u["graph_error"] for u in g], [u["value"] for u in g]
+        before = stratified_spearman(x, y, [(u["obs"], u["regime"], u["model"]) for u in g])
+        after = stratified_spearman(x, y, [(u["obs"], u["regime"], u["model"], u["sigma"]) for u in g])
         out.append({"model": m, "before": before, "after": after})
     return out
 

@@ -43,7 +43,13 @@ def test_outputs(tiny_run):
     d = tiny_run / "give_way" / "tiny"
     rows = _table(tiny_run)
     kinds = {r["row_kind"] for r in rows}
-    assert kinds == {"model", "discovery"}
+    assert kinds == {"model", "discovery", "coverage"}
+    cov = [r for r in rows if r["row_kind"] == "coverage"]
+    assert {(r["sigma"], r["eval_set"], r["metric"]) for r in cov} == {
+        (s, e, m) for s in (0.5, 0.99) for e in ("adversarial", "random")
+        for m in ("nn_distance_median", "nn_distance_p90")}
+    by = {(r["sigma"], r["eval_set"], r["metric"]): r["value"] for r in cov}
+    assert all(0 <= by[(s, e, "nn_distance_median")] <= by[(s, e, "nn_distance_p90")] for s, e, _ in by)
     model = [r for r in rows if r["row_kind"] == "model"]
     assert {r["model"] for r in model} == {"awm", "icwm"}
     assert {r["eval_set"] for r in model} == {"adversarial", "random"}

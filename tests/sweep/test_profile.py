@@ -8,12 +8,14 @@ def test_every_env_has_smoke_and_paper(env):
     assert {"smoke", "paper"} <= set(available_presets(profile_path(env)))
     paper = load_profile(env, "paper")
     assert paper.sigmas == (0.01, 0.25, 0.5, 0.75, 0.99)
-    assert set(paper.models) | set(paper.sigma0_models) == {"awm", "focus", "bcwm", "icwm", "ricwm", "cvae"}
-    assert paper.sigma0_models == ("focus", "bcwm") and paper.seeds == 5
+    assert set(paper.models) | set(paper.sigma0_models) == {"awm", "focus", "bcwm", "icwm", "icwm_matrix", "ricwm",
+                                                            "ricwm_matrix", "cvae"}
+    # independent replicates are the claims' unit; one member each costs what K = 5 on one dataset did
+    assert paper.sigma0_models == ("focus", "bcwm") and paper.seeds == 1 and paper.replicates == 5
     assert paper.epochs == 50 and paper.epochs_by_model["cvae"] == 100
     assert len(paper.obs) == 2 and paper.algorithms == ("pcmciplus", "pc")
     smoke = load_profile(env, "smoke")
-    assert smoke.epochs < paper.epochs and smoke.regimes[0].transitions > 0
+    assert smoke.epochs < paper.epochs and smoke.regimes[0].transitions > 0 and smoke.replicates == 2
 
 
 def test_paper_regimes_follow_the_paper():
