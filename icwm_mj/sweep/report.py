@@ -157,10 +157,12 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
     else:
         v1, stat = "out of reach", "no group beats persistence"
     worst = max((x[3] for x in out_of_reach), default=float("nan"))
+    lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {_fmt(worst, 3)}×), so their σ trend is not read"
+            if out_of_reach else "")
     part1 = (f"**(a) {eval_set} error falls with σ.** Unit: one (training dataset, model), its ensemble members "
              f"averaged. Baselines first: a (obs, regime, model) group enters the test only if its median MSE is "
-             f"below persistence's on this set; {len(out_of_reach)} of {n_groups} groups are out of reach (their "
-             f"models lose to ŝ_{{t+1}} = s_t, up to {_fmt(worst, 3)}×), so their σ trend is not read. Within-group "
+             f"below persistence's on this set; {len(out_of_reach)} of {n_groups} groups are out of reach{lost}. "
+             f"Within-group "
              f"Spearman of σ and Δ_variance over the groups in reach: {stat}. Expected ρ < 0. Verdict (a): "
              f"**{v1}**.\n\n" + "\n".join(lines))
     # (b) the masked models against AWM at the highest σ, paired by dataset

@@ -44,3 +44,17 @@ def test_inflation_share_profile_and_trend():
 def test_fit_checks_shapes():
     with pytest.raises(MetricInputError):
         Fit("icwm", 0.5, "full", DIMS, np.ones(3), np.ones(3))
+
+
+def test_c6_fails_when_the_clouds_do_not_widen():
+    from icwm_mj.evaluation.uncertainty import Fit, c6_test
+
+    dims = tuple(f"d{k}" for k in range(10))
+    rng = np.random.default_rng(0)
+    widen = [Fit("icwm", 0.5, "full", dims, np.ones(10), 1.2 + 0.1 * rng.random(10)) for _ in range(8)]
+    narrow = [Fit("awm", 0.5, "full", dims, np.ones(10), 0.6 + 0.1 * rng.random(10)) for _ in range(8)]
+    spread = [Fit("ricwm", 0.5, "full", dims, np.ones(10), np.r_[np.full(5, 3.0), np.full(5, 1.1)]) for _ in range(8)]
+    out = {r["model"]: r for r in c6_test(widen + narrow + spread)}
+    assert out["icwm"]["verdict"] == "agree" and out["icwm"]["p_inflates"] < 0.01 and out["icwm"]["n_fits"] == 8
+    assert out["awm"]["verdict"] == "disagree" and out["awm"]["median_share"] == 0.0   # no dimension inflates
+    assert out["ricwm"]["verdict"] == "disagree" and out["ricwm"]["median_share"] == 0.5

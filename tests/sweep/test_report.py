@@ -1,0 +1,57 @@
+"""The report's claim tests on small hand-made tables: each states its unit and n, reads no trend
+among models that lose to persistence, and can come out either way."""
+
+import numpy as np
+
+from icwm_mj.sweep.report import claim_c3, claim_c4, claim_c5
+from icwm_mj.sweep.results import Results, _row, to_table
+
+SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
+
+
+def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r: 0.5 - 0.3 * s):
+    """Model rows over σ x replicates x models (K = 1): ``error(σ, rep, model)``, ``ratio(σ, model)``."""
+    rows = []
+    for rep in range(replicates):
+        for s in SIGMAS:
+            ds = f"d{rep}-{s}"
+            for alg in ("pcmciplus", "pc"):
+                for metric in ("normalized_spectral", "normalized_spectral_definite", "normalized_spectral_possible"):
+                    rows.append(_row(row_kind="discovery", obs="full", agents=2, regime="normal", replicate=rep,
+                                     sigma=s, mask=alg, metric=metric, value=graph(s, rep), dataset=ds))
+            for m in models:
+                base = dict(row_kind="model", obs="full", agents=2, regime="normal", replicate=rep, sigma=s, model=m,
+                            eval_set="adversarial", dataset=ds, member=0, seed=0, graph_error=graph(s, rep))
+                rows.append(_row(**base, metric="delta_variance", value=error(s, rep, m)))
+                rows.append(_row(**base, metric="persistence_ratio", value=ratio(s, m), linear=1.5))
+    return Results.from_table(to_table(rows))
+
+
+def test_c4_reads_a_trend_only_among_models_that_beat_persistence():
+    falling = lambda s, rep, m: (1.0 - 0.9 * s) * (0.5 if m == "icwm" else 1.0) * (1 + 0.01 * rep)  # noqa: E731
+    good = claim_c4(_table(falling, lambda s, m: 0.5, replicates=6), ["awm", "icwm"])
+    assert good["parts"] == {"a": "agree", "b": "agree"}, good["text"]
+    assert "n = 60 datasets × models in 2 groups" in good["text"] and "| icwm | 0.500 | 0.031 | 6 |" in good["text"]
+    # five datasets cannot make a two-sided signed-rank test significant (smallest p = 1/16): no verdict
+    five = claim_c4(_table(falling, lambda s, m: 0.5, replicates=5), ["awm", "icwm"])
+    assert five["parts"]["b"] == "inconclusive" and "| icwm | 0.500 | 0.062 | 5 |" in five["text"]
+    # the same errors, but every model loses to s' = s: nothing is read
+    lost = claim_c4(_table(falling, lambda s, m: 3.0), ["awm", "icwm"])
+    assert lost["parts"] == {"a": "out of reach", "b": "out of reach"} and lost["verdict"] == "out of reach"
+    assert "2 of 2 groups are out of reach" in lost["text"]
+    rising = claim_c4(_table(lambda s, rep, m: 1.0 + s + 0.01 * rep, lambda s, m: 0.5), ["awm", "icwm"])
+    assert rising["parts"]["a"] == "disagree"
+
+
+def test_c3_per_algorithm_and_c5_within_sigma_over_replicates():
+    c3 = claim_c3(_table(lambda s, rep, m: 1.0, lambda s, m: 0.5))
+    assert c3["per_algorithm"] == {"pc": "agree", "pcmciplus": "agree"} and c3["tests"]["pc/typical"]["n"] == 25
+    flat = claim_c3(_table(lambda s, rep, m: 1.0, lambda s, m: 0.5, graph=lambda s, r: 0.3 + 0.01 * ((r * 7) % 5)))
+    assert flat["verdict"] == "inconclusive"
+    # error follows the graph error within each σ cell (across replicates): the association survives σ
+    c5 = claim_c5(_table(lambda s, rep, m: 1.0 + rep, lambda s, m: 0.5, graph=lambda s, r: 0.5 - 0.3 * s + 0.01 * r))
+    assert c5["verdict"] == "disagree", c5["text"]
+    assert "| all |" in c5["text"] and "50 / 10" in c5["text"]       # 50 units in 10 (σ, model) cells
+    out = claim_c5(_table(lambda s, rep, m: 1.0 + rep, lambda s, m: 2.0))
+    assert out["verdict"] == "out of reach"
+    assert np.isfinite(c3["tests"]["pcmciplus/definite"]["rho"])
