@@ -259,7 +259,8 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[s
     ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
     act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
     value at those entries) and, for ``matrix="typical"``, ``*_possible``: the same against the
-    ``possible`` graph)."""
+    ``possible`` graph; ``*_stratified``: against the free-motion edges, with the edges typical only
+    under contact or at a wall or joint limit left out)."""
     from .metrics import auroc, average_precision
 
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
@@ -279,6 +280,14 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[s
         neutral = graph_metrics(np.where(left, np.asarray(true, float), m.soft), true,
                                 inputs=m.inputs, outputs=m.outputs)
         out["normalized_spectral_definite"] = neutral["normalized_spectral"]
+        if getattr(truth, "counts_free", None) is not None:
+            # stratified by regime: free motion's edges are required, those typical only where something
+            # touches (walls, contacts, joint limits) are optional (the truth's value is used there)
+            req = np.asarray(truth.sub("free_typical", m.inputs, m.outputs), bool)
+            opt = np.asarray(truth.sub("contact_only", m.inputs, m.outputs), bool)
+            sm = graph_metrics(np.where(opt, req.astype(float), m.soft), req, inputs=m.inputs, outputs=m.outputs)
+            out.update(normalized_spectral_stratified=sm["normalized_spectral"],
+                       shd_stratified=float((req != m.binary)[~opt].sum()), contact_only_entries=float(opt.sum()))
         if matrix == "typical":          # the three readings of the truth side by side
             poss = truth.sub("possible", m.inputs, m.outputs)
             pm = graph_metrics(m, poss)

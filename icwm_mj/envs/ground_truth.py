@@ -9,7 +9,11 @@ by ``delta``; discrete ones are switched across their threshold: a door state is
 (open <-> closed) and a threshold action (``interact``, from the env's settings) is set to the
 other side of 0.
 
-Each edge (input i -> output j) keeps the **fraction** of sampled states in which it acted.
+Each edge (input i -> output j) keeps the **fraction** of sampled states in which it acted, over
+all states and over the *free-motion* states alone (no MuJoCo constraint active before or after the
+step: no contact, no wall, no joint limit), so the graph is also stratified by regime:
+``free_typical`` holds the edges of free motion, ``contact_only`` the ones that are typical only
+where something touches (a wall, the other agent) and are neither required nor an error.
 ``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0)
 is kept beside it. States are drawn from the training distribution by default: B worlds run
 the env's default expert in the σ-mixture, each world with its own σ from the training and
@@ -54,7 +58,7 @@ from icwm_mj.io import atomic_write_text
 
 __all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
 
-VERSION = 4          # bump when the measurement changes (invalidates caches)
+VERSION = 5          # bump when the measurement changes (invalidates caches)
 TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
 STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
 """σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
@@ -72,6 +76,8 @@ class CausalGraph:
             observed, the input intervenable).
         n_samples: number of sampled states.
         meta: env, obs mode, layout hash, seed, delta, atol, sampler, ...
+        counts_free, valid_free: the same as ``counts`` / ``valid`` over the free-motion states only
+            (None for a graph measured before the stratification).
     """
 
     inputs: tuple[str, ...]
@@ -80,6 +86,8 @@ class CausalGraph:
     valid: np.ndarray
     n_samples: int
     meta: dict[str, Any]
+    counts_free: np.ndarray | None = None
+    valid_free: np.ndarray | None = None
 
     @property
     def fractions(self) -> np.ndarray:
@@ -95,6 +103,21 @@ class CausalGraph:
     def possible(self) -> np.ndarray:
         """(n_in, n_out) bool: the edge acted in some sampled state."""
         return self.counts > 0
+
+    @property
+    def free_typical(self) -> np.ndarray:
+        """(n_in, n_out) bool: typical among the free-motion states (no contact, wall or limit)."""
+        if self.counts_free is None:
+            raise ValueError("ground truth: measured without the regime stratification (version < 5)")
+        return (self.counts_free / np.maximum(self.valid_free, 1) >= TYPICAL) & (self.counts_free > 0)
+
+    @property
+    def contact_only(self) -> np.ndarray:
+        """(n_in, n_out) bool: typical among the constrained states (contact, wall, joint limit) but not
+        among the free ones: a real mechanism of a minority regime."""
+        c = self.counts - self.counts_free
+        v = self.valid - self.valid_free
+        return (c / np.maximum(v, 1) >= TYPICAL) & (c > 0) & ~self.free_typical
 
     @property
     def adjacency(self) -> np.ndarray:
@@ -113,9 +136,11 @@ class CausalGraph:
 
     def sub(self, matrix: str = "typical", inputs: Sequence[str] | None = None,
             outputs: Sequence[str] | None = None) -> np.ndarray:
-        """``typical`` / ``possible`` / ``fractions`` restricted to named inputs x outputs."""
-        if matrix not in ("typical", "possible", "fractions"):
-            raise ValueError(f"matrix: expected typical, possible or fractions, got {matrix!r}")
+        """``typical`` / ``possible`` / ``fractions`` / ``free_typical`` / ``contact_only`` restricted to named
+        inputs x outputs."""
+        if matrix not in ("typical", "possible", "fractions", "free_typical", "contact_only"):
+            raise ValueError(f"matrix: expected typical, possible, fractions, free_typical or contact_only, "
+                             f"got {matrix!r}")
         r, c = self._ix(inputs, outputs)
         return getattr(self, matrix)[np.ix_(r, c)]
 
@@ -133,7 +158,10 @@ class CausalGraph:
         return json.dumps({"format": "icwm-mj/ground-truth", "version": VERSION,
                            "inputs": list(self.inputs), "outputs": list(self.outputs),
                            "counts": self.counts.tolist(), "valid": self.valid.tolist(),
-                           "n_samples": self.n_samples, "meta": self.meta}, indent=None)
+                           "n_samples": self.n_samples, "meta": self.meta,
+                           **({} if self.counts_free is None else {"counts_free": self.counts_free.tolist(),
+                                                                   "valid_free": self.valid_free.tolist()})},
+                          indent=None)
 
     def save(self, path: str | os.PathLike) -> Path:
         return atomic_write_text(path, self.to_json())
@@ -146,7 +174,9 @@ class CausalGraph:
                 raise ValueError(f"{path}: ground-truth file lacks field {key!r}")
         counts = np.asarray(d["counts"], dtype=np.int64)
         valid = np.asarray(d["valid"], dtype=np.int64) if "valid" in d else np.full_like(counts, d["n_samples"])
-        return cls(tuple(d["inputs"]), tuple(d["outputs"]), counts, valid, int(d["n_samples"]), d["meta"])
+        free = {k: np.asarray(d[k], dtype=np.int64) for k in ("counts_free", "valid_free") if k in d}
+        return cls(tuple(d["inputs"]), tuple(d["outputs"]), counts, valid, int(d["n_samples"]), d["meta"],
+                   free.get("counts_free"), free.get("valid_free"))
 
 
 class _MixtureStates:
@@ -261,6 +291,8 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
         return with_angles(sim.true_state()), missing(sim.state())
 
     resp = np.zeros((rounds, n_in, sim.B, n_s))          # |out - base|, NaN where not measured
+    unconstrained = np.zeros((rounds, sim.B), bool)      # no constraint active before or after the step
+    nefc = sim.sim.bind("nefc")
     before, after, acts = [], [], []
     for r in tqdm(range(rounds), desc=f"ground truth {env}/{obs}", disable=not progress):
         if source is None:
@@ -272,7 +304,9 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
         snap = sim.get_state()
         s0 = with_angles(sim.true_state())
         observed_in = np.concatenate([~missing(sim.state()), np.ones((sim.B, n_in - n_s), bool)], axis=1)
+        free_before = np.asarray(nefc).reshape(sim.B) == 0
         base, missing_out = next_state(u)
+        unconstrained[r] = free_before & (np.asarray(nefc).reshape(sim.B) == 0)
         before.append(s0)
         after.append(base)
         acts.append(u.reshape(sim.B, -1).copy())
@@ -316,11 +350,15 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             acted &= (resp * scale[None, :, None, :] >= resolution) | free[None, :, None, :]
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
+    f = unconstrained[:, None, :, None]
+    counts_free = (acted & f).sum(axis=(0, 2)).astype(np.int64)
+    valid_free = (measured & f).sum(axis=(0, 2)).astype(np.int64)
     gain = np.where(acted, resp, 0.0).sum(axis=(0, 2)) / np.maximum(counts, 1)
     meta = {**key, "sampler": "sigma-mixture" if source is not None else
             getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL,
-            "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist()}
-    graph = CausalGraph(names_in, names_out, counts, valid, n_worlds * rounds, meta)
+            "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist(),
+            "free_share": float(unconstrained.mean())}
+    graph = CausalGraph(names_in, names_out, counts, valid, n_worlds * rounds, meta, counts_free, valid_free)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         graph.save(path)

@@ -101,6 +101,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
             base = {"env": env, "obs": obs, "agents": agents}
             expert = _expert_id(env, agents, obs, experts)
             truth = plan.add(Cell("truth", {"env": env, "obs": obs, "n_agents": agents, "n_worlds": p.truth_worlds,
+                                            "version": 5,
                                             "n_states": p.truth_states, "seed": p.seed, "expert_id": expert,
                                             "_units": p.truth_states},
                                   label=f"truth {env}/{obs}/n{agents}", tags=dict(base)))

@@ -64,9 +64,10 @@ def stage_times(plan: Plan, store: CellStore) -> dict[str, dict[str, float]]:
 
 # ---------------------------------------------------------------------- claims
 TRUTHS = (("typical", "normalized_spectral"), ("definite", "normalized_spectral_definite"),
-          ("possible", "normalized_spectral_possible"))
-"""The three readings of the ground truth C3 is scored against: edges acting in ≥ half of the states
-(typical), with the entries acting in fewer left out (definite), every edge that ever acted (possible)."""
+          ("possible", "normalized_spectral_possible"), ("stratified", "normalized_spectral_stratified"))
+"""The readings of the ground truth C3 is scored against: edges acting in ≥ half of the states (typical),
+with the entries acting in fewer left out (definite), every edge that ever acted (possible), and by regime
+(stratified: the free-motion edges required, those typical only under contact or at a wall left out)."""
 MASKED = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix")
 
 
@@ -109,8 +110,9 @@ def claim_c3(r: Results) -> dict[str, Any]:
             "separately (two algorithms on one dataset are not two units). Statistic: Spearman ρ of σ and the "
             "normalized spectral distance to the ground truth within (obs, regime, agents) groups, pooled as the "
             "n-weighted mean, permutation p (σ shuffled within groups). Expected ρ < 0. The verdict per algorithm "
-            "is read on the `typical` truth; `definite` and `possible` are beside it so a rare real mechanism "
-            "(walls, contacts) neither counts as an error nor hides one.\n\n" + "\n".join(lines))
+            "is read on the `typical` truth; `definite`, `possible` and `stratified` (by regime: free-motion edges "
+            "required, edges typical only at walls or contacts optional) are beside it, so a rare real mechanism "
+            "neither counts as an error nor hides one.\n\n" + "\n".join(lines))
     tests = {f"{a}/{t}": x for (a, t), x in out.items()}
     return {"verdict": v, "text": text, "per_algorithm": verdicts, "tests": tests}
 
@@ -254,6 +256,45 @@ def claim_c5(r: Results, eval_set: str = "adversarial") -> dict[str, Any]:
     return {"verdict": v, "text": text}
 
 
+def mask_section(plan: Plan, store: CellStore) -> str:
+    """Which inputs each mask closes: the vector gate (Γ's max over outputs < 0.5, i.e. p > α for every
+    output) of PCMCI+ and PC per σ, counted over replicates, beside the ground truth's (no typical edge into
+    any output); and the matrix gate's open share."""
+    from icwm_mj.sweep.stages import load_cell_mask, load_cell_truth
+
+    lines = ["| obs | σ | mask | inputs closed by the vector gate (replicates closing it / all) | entries open |",
+             "|---|---|---|---|---|"]
+    for t in plan.select("truth"):
+        if not store.is_done(t):
+            continue
+        truth = load_cell_truth(store.path(t))
+        obs = t.tags["obs"]
+        discs = [c for c in plan.select("discovery", obs=obs, agents=t.tags["agents"]) if store.is_done(c)]
+        if not discs:
+            continue
+        like = load_cell_mask(store.path(discs[0]))
+        outs = [o for o in like.outputs if o in truth.outputs]
+        gt = truth.sub("typical", [i for i in like.inputs if i in truth.inputs], outs)
+        gt_closed = [i for i, row in zip([i for i in like.inputs if i in truth.inputs], gt) if not row.any()]
+        lines.append(f"| {obs} | all | ground truth | {', '.join(gt_closed) or '—'} | {gt.mean():.0%} |")
+        for sigma in sorted({c.tags["sigma"] for c in discs}):
+            for alg in sorted({c.tags["algorithm"] for c in discs}):
+                cells = [c for c in discs if c.tags["sigma"] == sigma and c.tags["algorithm"] == alg]
+                masks = [load_cell_mask(store.path(c)) for c in cells]
+                count: dict[str, int] = {}
+                for m in masks:
+                    for name, g in zip(m.inputs, m.gate):
+                        if g < 0.5:
+                            count[name] = count.get(name, 0) + 1
+                opened = np.mean([np.mean(np.asarray(m.soft) >= 0.5) for m in masks])
+                closed = ", ".join(f"{n} ({k}/{len(masks)})" for n, k in sorted(count.items())) or "—"
+                lines.append(f"| {obs} | {sigma:g} | {alg} | {closed} | {opened:.0%} |")
+    if len(lines) == 2:
+        return "No finished discovery cells yet."
+    return ("A derived input (`rel.*`, goal offsets, lidar) is gated by its own test given the whole physical view "
+            "(`docs/claims.md`); the ground truth measures it by intervention.\n\n" + "\n".join(lines))
+
+
 def baseline_section(r: Results) -> str:
     """Every evaluation set: the models' median MSE / persistence MSE per σ beside the linear fit's."""
     out = []
@@ -361,7 +402,8 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
         out += ["", "_The sweep is partial: the verdicts use only the finished cells._"]
     for t, c in claims:
         out += ["", f"### {t}", "", c["text"], "", f"Verdict: **{c['verdict']}**."]
-    out += ["", "## Baselines", "", baseline_section(r), "", "## Coverage", "", coverage_section(r)]
+    out += ["", "## Masks", "", mask_section(plan, store), "", "## Baselines", "", baseline_section(r),
+            "", "## Coverage", "", coverage_section(r)]
     for title, md in extra_sections:
         out += ["", f"## {title}", "", md]
     out += ["", "## Figures", ""]

@@ -39,11 +39,12 @@ from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 
 MODEL_METRICS = ("mse", "delta_variance", "rel_sigma05", "persistence_ratio")
-GRAPH_METRICS = ("normalized_spectral", "normalized_spectral_definite", "normalized_spectral_possible", "shd",
-                 "shd_definite", "shd_possible", "l1_shd", "frobenius", "auroc", "auroc_definite", "auroc_possible",
-                 "average_precision")
+GRAPH_METRICS = ("normalized_spectral", "normalized_spectral_definite", "normalized_spectral_possible",
+                 "normalized_spectral_stratified", "shd", "shd_definite", "shd_possible", "shd_stratified",
+                 "l1_shd", "frobenius", "auroc", "auroc_definite", "auroc_possible", "average_precision")
 """Graph scores in the table: against the truth's ``typical`` graph (no suffix), ``definite`` (the entries
-that act in some but under half of the states left out) and ``possible`` (every edge that ever acted).
+that act in some but under half of the states left out), ``possible`` (every edge that ever acted) and
+``stratified`` (free-motion edges, those typical only under contact / at walls left out).
 Binary Frobenius (= √SHD) and the binary spectral distance are not repeated here."""
 
 SCHEMA = pa.schema([

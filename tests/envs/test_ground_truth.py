@@ -130,3 +130,24 @@ def test_ground_truth_cache_is_reused(tmp_path, monkeypatch):
     assert len(files) == 1
     again = ground_truth_graph("give_way", n_states=256, seed=5)
     assert np.array_equal(again.counts, g.counts) and again.meta["seed"] == 5
+
+
+def test_truth_is_stratified_by_regime(tmp_path):
+    """Free-moving agents never touch anything: every edge is a free-motion edge. Agents set side by side
+    at rest and overlapping touch in every sampled state: the contact couples one agent's position to the
+    other's velocity, an edge typical only in the constrained regime."""
+    free = ground_truth_graph("navigation", n_worlds=16, rounds=2, sampler=_free_agents)
+    assert free.meta["free_share"] == 1.0
+    assert np.array_equal(free.free_typical, free.typical) and not free.contact_only.any()
+    def touching(sim, rng):
+        sim.reset()
+        sim.place(0, position=[0.0, 0.0], velocity=[0.0, 0.0])
+        sim.place(1, position=[0.19, rng.uniform(-0.02, 0.02)], velocity=[0.0, 0.0])   # radii 0.1: overlapping
+
+    near = ground_truth_graph("navigation", n_worlds=16, rounds=2, sampler=touching)
+    assert near.meta["free_share"] == 0.0 and not near.free_typical.any()
+    assert near.contact_only[near.inputs.index("agent0.x"), near.outputs.index("agent1.vx")]
+    again = CausalGraph.load(near.save(tmp_path / "g.json"))
+    assert np.array_equal(again.counts_free, near.counts_free) and np.array_equal(again.contact_only,
+                                                                                  near.contact_only)
+    assert (near.contact_only <= near.possible).all()
