@@ -46,25 +46,33 @@ def _pair(pred: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return p, t
 
 
-def observed(pred: np.ndarray, target: np.ndarray, missing: float | None) -> np.ndarray:
-    """(n, d) bool: entries where neither ``pred`` nor ``target`` holds the ``missing`` sentinel
-    (all True when ``missing`` is None)."""
+def observed(pred: np.ndarray, target: np.ndarray, missing: float | None,
+             states: np.ndarray | None = None) -> np.ndarray:
+    """(n, d) bool: entries where neither ``pred`` nor ``target`` (nor, when given, the current
+    ``states``) holds the ``missing`` sentinel (all True when ``missing`` is None). With ``states``,
+    a variable that enters view at t+1 is left out for every predictor alike: no model can know
+    where a hidden agent appears, and persistence would predict the sentinel there."""
     p, t = _pair(pred, target)
     if missing is None:
         return np.ones(t.shape, bool)
-    return (p != missing) & (t != missing)
+    ok = (p != missing) & (t != missing)
+    if states is not None:
+        ok &= _pair(states, target)[0] != missing
+    return ok
 
 
-def mse(pred: np.ndarray, target: np.ndarray, missing: float | None = None) -> float:
+def mse(pred: np.ndarray, target: np.ndarray, missing: float | None = None,
+        states: np.ndarray | None = None) -> float:
     """Mean over transitions of the squared L2 error: (1/N) Σ_k Σ_d (ŝ_kd - s_kd)². Shapes ``(n, d)``.
 
     With ``missing`` (the MISSING sentinel of a hidden variable), each dimension's mean runs over the
-    rows where it is observed in both (a -99 counted as a value would dominate the error: two_door's
-    partial persistence MSE was 1,413 from the ≈ 2% of rows where an agent enters or leaves view)."""
+    rows where it is observed in both (and in ``states``, see :func:`observed`): a -99 counted as a
+    value would dominate the error (two_door's partial persistence MSE was 1,413 from the ≈ 2% of rows
+    where an agent enters or leaves view)."""
     p, t = _pair(pred, target)
     if missing is None:
         return float(((p - t) ** 2).sum(axis=1).mean())
-    ok = observed(p, t, missing)
+    ok = observed(p, t, missing, states)
     sq = np.where(ok, (p - t) ** 2, 0.0).sum(axis=0)
     cnt = ok.sum(axis=0)
     return float(np.sum(sq[cnt > 0] / cnt[cnt > 0]))

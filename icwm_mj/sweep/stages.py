@@ -197,14 +197,15 @@ def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
             "n_train": int(fit.n), "n_val": int(val.n)}
 
 
-def _error_row(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
-    """MSE, target variance and Δ_variance over observed entries only (MISSING excluded, counted)."""
+def _error_row(pred: np.ndarray, target: np.ndarray, states: np.ndarray) -> dict[str, float]:
+    """MSE, target variance and Δ_variance over entries observed at t and t+1 (MISSING excluded and
+    counted: the same entries for every model and baseline of a set)."""
     from icwm_mj.envs.schema import MISSING
     from icwm_mj.evaluation.metrics import mse, observed, target_variance
 
-    m, v = mse(pred, target, MISSING), target_variance(target, MISSING)
+    m, v = mse(pred, target, MISSING, states), target_variance(target, MISSING)
     return {"mse": m, "target_var": v, "delta_variance": m / v if v > 0 else float("nan"),
-            "excluded": int((~observed(pred, target, MISSING)).sum())}
+            "excluded": int((~observed(pred, target, MISSING, states)).sum())}
 
 
 def coverage_rows(train, test, eval_set: str) -> list[dict[str, Any]]:
@@ -238,9 +239,9 @@ def stage_evaluate(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[st
         members = model.predict_members(test.states, test.actions, model.history_for(test))
         for k in range(members.shape[0]):
             rows.append({"eval_set": name, "member": k, "seed": seed0 + k, "n": int(test.n),
-                         **_error_row(members[k], test.next_states)})
+                         **_error_row(members[k], test.next_states, test.states)})
         rows.append({"eval_set": name, "member": -1, "seed": -1, "n": int(test.n),
-                     **_error_row(members.mean(axis=0), test.next_states)})
+                     **_error_row(members.mean(axis=0), test.next_states, test.states)})
     atomic_write_text(folder / "rows.json", json.dumps(rows, indent=1))
     return {"rows": len(rows)}
 
@@ -256,7 +257,8 @@ def stage_baseline(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[st
             continue
         test = load_cell_dataset(inputs[name]).transitions()
         for bname, pred in (("persistence", persistence(test.states)), ("linear", ridge.predict_dataset(test))):
-            rows.append({"eval_set": name, "baseline": bname, "n": int(test.n), **_error_row(pred, test.next_states)})
+            rows.append({"eval_set": name, "baseline": bname, "n": int(test.n),
+                         **_error_row(pred, test.next_states, test.states)})
         rows += coverage_rows(tr, test, name)
     atomic_write_text(folder / "rows.json", json.dumps(rows, indent=1))
     return {"rows": len(rows), "linear": "icwm_mj.evaluation.baselines.Ridge"}

@@ -234,3 +234,19 @@ def test_interval_coverage_of_exact_quantiles() -> None:
     target = rng.normal(size=(500, 1))
     assert interval_coverage(draws, target, 0.9)[0] == pytest.approx(0.9, abs=0.04)
     assert interval_coverage(draws, target + 10.0, 0.9)[0] == 0.0
+
+
+def test_errors_skip_the_missing_sentinel_and_entries_entering_view():
+    from icwm_mj.evaluation.metrics import delta_variance, mse, observed, target_variance
+
+    M = -99.0
+    states = np.array([[0.0, 1.0], [0.0, M], [0.0, 1.0], [0.0, 2.0]])
+    target = np.array([[0.1, 1.0], [0.2, 1.5], [0.3, M], [0.4, 2.0]])     # row 1: enters view; row 2: leaves
+    pred = states.copy()                                                   # persistence
+    ok = observed(pred, target, M, states)
+    assert ok.tolist() == [[True, True], [True, False], [True, False], [True, True]]
+    # column 0 over 4 rows: (0.01 + 0.04 + 0.09 + 0.16) / 4; column 1 over rows 0 and 3: 0
+    assert np.isclose(mse(pred, target, M, states), 0.075)
+    assert mse(pred, target) > 1000                                        # the sentinel counted as a value
+    assert np.isclose(target_variance(target, M), np.var([0.1, 0.2, 0.3, 0.4]) + np.var([1.0, 1.5, 2.0]))
+    assert np.isclose(delta_variance(pred, target, M), mse(pred, target, M) / target_variance(target, M))
