@@ -56,6 +56,9 @@ ANALYSIS_REPLICATES: int | None = None
 MODEL_ORDER = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix", "awm", "cvae", "focus", "bcwm")
 MASKED = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix")
 """The sweep's soft-masked models: the vector gate (the paper's appendix) and the matrix gate."""
+ABLATION_MODELS = ("icwm", "icwm_matrix", "ricwm")
+"""The models the mask ablation retrains under each mask (R-ICWM with the matrix gate costs ~4x ICWM per
+training, measured on give_way: 69 s vs 10-20 s, so it is left out of the three retrained arms)."""
 NAMES = {"icwm": "ICWM", "ricwm": "R-ICWM", "icwm_matrix": "ICWM (matrix gate)",
          "ricwm_matrix": "R-ICWM (matrix gate)", "awm": "AWM", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM",
          "persistence": "persistence", "linear": "linear"}
@@ -614,7 +617,7 @@ def mask_ablation(ctx) -> dict:
     all_rows = []
     swept_matrix = "icwm_matrix" in ctx.profile.models
     for m in _model_cells(ctx, regime=regime):
-        if m.tags["model"] not in MASKED or m.tags["sigma"] == 0.0 or "mask" not in m.inputs:
+        if m.tags["model"] not in ABLATION_MODELS or m.tags["sigma"] == 0.0 or "mask" not in m.inputs:
             continue
         if ABLATION_SIGMAS is not None and m.tags["sigma"] not in ABLATION_SIGMAS:
             continue

@@ -49,6 +49,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="write the table, figures and report from the cells done so far; run nothing "
                          "(safe while another invocation is still running)")
     ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
+    ap.add_argument("--analysis-replicates", type=int, default=None,
+                    help="the analyses use the models of the first N replicates of each cell (default: all)")
+    ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
+                    help="retrain the mask ablation at these σ only (default: all)")
     ap.add_argument("--rates-from", nargs="*", default=[],
                     help="other cell stores whose measured per-cell costs feed the --dry-run estimate")
     ap.add_argument("--refresh-experts", action="store_true",
@@ -167,8 +171,14 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     rows = build_rows(plan, store)
     ctx = None
     if args.analysis:
+        from experiments import analyses
         from experiments.analyses import ANALYSES
         from icwm_mj.sweep.context import SweepContext
+
+        if args.analysis_replicates is not None:
+            analyses.ANALYSIS_REPLICATES = args.analysis_replicates
+        if args.ablation_sigmas:
+            analyses.ABLATION_SIGMAS = tuple(args.ablation_sigmas)
 
         ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
         names = list(ANALYSES) if args.analysis == "all" else [args.analysis]

@@ -2,8 +2,9 @@
 
 * :func:`fig3_graph_error` — Figure 3A: graph error (normalized spectral distance) vs σ for PC and
   PCMCI+, one panel per observation mode (line style: sample regime; marker: agent count).
-* :func:`fig3_adversarial` — Figure 3B: adversarial Δ_variance vs σ per model (median over seeds,
-  band: min–max), one panel per (observation, regime); σ = 0-only models as flat references.
+* :func:`fig3_adversarial` — Figure 3B: adversarial Δ_variance vs σ per model (median over datasets,
+  band: min–max), one panel per (observation, regime); σ = 0-only models as flat references; the
+  persistence and linear baselines of the same datasets beside them.
 * :func:`fig3_error_vs_graph` — Figure 3D: adversarial Δ_variance vs graph error, one point per
   (model, σ) with the σ trajectory drawn as a line.
 * :func:`fig3_common_cause` — Figure 3E: within-cell Spearman of graph error and adversarial error
@@ -27,10 +28,14 @@ import numpy as np  # noqa: E402
 from icwm_mj.sweep.results import Results  # noqa: E402
 from icwm_mj.sweep.stats import stratified_spearman  # noqa: E402
 
-MODEL_ORDER = ("awm", "icwm", "ricwm", "cvae", "focus", "bcwm")
-MODEL_LABEL = {"awm": "AWM", "icwm": "ICWM", "ricwm": "R-ICWM", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM"}
-COLORS = {"awm": "#1f77b4", "icwm": "#d62728", "ricwm": "#ff7f0e", "cvae": "#7f7f7f", "focus": "#2ca02c",
-          "bcwm": "#9467bd", "pcmciplus": "#d62728", "pc": "#1f77b4"}
+MODEL_ORDER = ("awm", "icwm", "icwm_matrix", "ricwm", "ricwm_matrix", "cvae", "focus", "bcwm")
+MODEL_LABEL = {"awm": "AWM", "icwm": "ICWM", "icwm_matrix": "ICWM (matrix gate)", "ricwm": "R-ICWM",
+               "ricwm_matrix": "R-ICWM (matrix gate)", "cvae": "C-VAE", "focus": "FOCUS", "bcwm": "BC-WM"}
+COLORS = {"awm": "#1f77b4", "icwm": "#d62728", "icwm_matrix": "#d62728", "ricwm": "#ff7f0e",
+          "ricwm_matrix": "#ff7f0e", "cvae": "#7f7f7f", "focus": "#2ca02c", "bcwm": "#9467bd",
+          "pcmciplus": "#d62728", "pc": "#1f77b4"}
+STYLE = {"icwm_matrix": "--s", "ricwm_matrix": "--s", "awm": "-^", "cvae": "-D"}
+"""Line and marker per model, so curves that coincide stay distinguishable (matrix gates dashed)."""
 EVAL_LABEL = {"adversarial": "adversarial", "biased_optimal": "biased-optimal (σ=0.5)", "random": "random (σ=0.9)"}
 METRIC_LABEL = {"mse": "raw MSE", "rel_sigma05": "relative to σ=0.5 (RSE)", "delta_variance": "MSE / Var",
                 "persistence_ratio": "MSE / persistence MSE"}
@@ -87,7 +92,7 @@ def fig3_graph_error(r: Results, folder: Path, metric: str = "normalized_spectra
     return _save(fig, folder, "fig3a_graph_error")
 
 
-def _model_curves(ax, g: Results, metric_log: bool) -> None:
+def _model_curves(ax, g: Results, metric_log: bool, baselines: bool = False) -> None:
     for m in _models(g):
         gm = g.where(model=m)
         sig = np.asarray(sorted(set(gm["sigma"])))
@@ -98,8 +103,14 @@ def _model_curves(ax, g: Results, metric_log: bool) -> None:
         if len(sig) == 1:        # σ = 0-only models: a flat reference across the sweep
             ax.axhline(med[0], color=COLORS[m], ls=":", lw=1.2, label=f"{MODEL_LABEL[m]} (σ=0)")
             continue
-        ax.plot(sig, med, "-o", ms=3, color=COLORS[m], label=MODEL_LABEL[m])
-        ax.fill_between(sig, lo, hi, color=COLORS[m], alpha=0.15, lw=0)
+        ax.plot(sig, med, STYLE.get(m, "-o"), ms=3.5, mfc="none" if "matrix" in m else None, color=COLORS[m],
+                label=MODEL_LABEL[m])
+        ax.fill_between(sig, lo, hi, color=COLORS[m], alpha=0.12, lw=0)
+    if baselines and len(g):     # persistence and the linear fit of the same datasets, on the same set
+        sig = np.asarray(sorted(set(g["sigma"]) - {0.0}))
+        for col, style, label in (("persistence", ":", "persistence (s' = s)"), ("linear", "-.", "linear fit")):
+            med = [np.nanmedian(g.where(sigma=s)[col]) for s in sig]
+            ax.plot(sig, med, style, color="k" if col == "persistence" else "#555555", lw=1.3, label=label)
     if metric_log:
         ax.set_yscale("log")
     ax.set_xlabel("training σ")
@@ -114,11 +125,11 @@ def fig3_adversarial(r: Results, folder: Path, metric: str = "delta_variance") -
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.4), squeeze=False)
     for ax, (obs, regime) in zip(axes[0], groups):
         g = a.where(obs=obs, regime=regime)
-        _model_curves(ax, g, _positive(g["value"]))
+        _model_curves(ax, g, _positive(g["value"]), baselines=True)
         ax.set_title(f"{obs} / {regime}")
     axes[0][0].set_ylabel(f"adversarial {METRIC_LABEL.get(metric, metric)}")
-    axes[0][-1].legend(fontsize=7)
-    fig.suptitle("Fig. 3B: adversarial error vs σ (median over seeds, band: min–max)")
+    axes[0][-1].legend(fontsize=6)
+    fig.suptitle("Fig. 3B: adversarial error vs σ (median over datasets, band: min–max; black: baselines)")
     return _save(fig, folder, "fig3b_adversarial")
 
 
