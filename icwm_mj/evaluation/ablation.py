@@ -92,14 +92,15 @@ class GroupSummary:
         return out
 
 
-PAIR_KEYS = ("arch", "sigma", "seed", "eval_set")
+PAIR_KEYS = ("arch", "sigma", "replicate", "seed", "eval_set")
+"""A pair: one model configuration on one training dataset (replicate) and evaluation set, under every mask."""
 
 
 def _paired(rows: Sequence[Mapping], keys: Sequence[str] = PAIR_KEYS) -> dict[str, np.ndarray]:
     """Per mask, the relative errors of the configurations every mask has, in one order."""
     by: dict[tuple, dict[str, float]] = {}
     for r in rows:
-        by.setdefault(tuple(r[k] for k in keys), {})[str(r["mask"])] = float(r["rel_error"])
+        by.setdefault(tuple(r.get(k, 0) for k in keys), {})[str(r["mask"])] = float(r["rel_error"])
     common = sorted(k for k, v in by.items() if all(m in v for m in MASKS))
     return {m: np.array([by[k][m] for k in common]) for m in MASKS}
 
