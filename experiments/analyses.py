@@ -1357,6 +1357,20 @@ def report_sections(ctx) -> str:
 
 
 
+def replicate_limits(values: Sequence[str] | None) -> dict[str | None, int]:
+    """``["2", "error-density=1"]`` -> ``{None: 2, "error-density": 1}``: how many replicates each analysis
+    uses (None: the default for the others); raises naming a bad entry."""
+    out: dict[str | None, int] = {}
+    for v in values or ():
+        name, _, n = v.rpartition("=")
+        if name and name not in ANALYSES:
+            raise SystemExit(f"--analysis-replicates: unknown analysis {name!r} (known: {sorted(ANALYSES)})")
+        if not n.isdigit() or int(n) < 1:
+            raise SystemExit(f"--analysis-replicates: {v!r} is not N or NAME=N with N >= 1")
+        out[name or None] = int(n)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m experiments.analyses --env ENV --profile P [--analysis NAME ...]``: run the
     analyses on the sweep cells finished so far, without running the sweep (safe beside a running
@@ -1376,8 +1390,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
-    ap.add_argument("--replicates", type=int, default=None,
-                    help="use the models of the first N replicates of each cell only (default: all)")
+    ap.add_argument("--replicates", nargs="+", default=None,
+                    help="use the models of the first N replicates of each cell only (default: all); NAME=N for "
+                         "one analysis, e.g. 2 error-density=1")
     ap.add_argument("--uncertainty-sigmas", nargs="+", type=float, default=None,
                     help=f"σ of the spine-and-cloud fits (default {UNCERTAINTY_SIGMAS})")
     ap.add_argument("--render-only", action="store_true",
@@ -1387,8 +1402,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.ablation_sigmas:
         ABLATION_SIGMAS = tuple(args.ablation_sigmas)
-    if args.replicates is not None:
-        ANALYSIS_REPLICATES = args.replicates
+    limits = replicate_limits(args.replicates)
     if args.matrix_sigmas is not None:
         MATRIX_SIGMAS = tuple(args.matrix_sigmas)
     if args.uncertainty_sigmas:
@@ -1406,6 +1420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name in ([] if args.render_only else names):
         t0 = time.time()
         print(f"[analyses] {name} ...", flush=True)
+        ANALYSIS_REPLICATES = limits.get(name, limits.get(None))
         try:
             ANALYSES[name](ctx)
             print(f"[analyses] {name}: {time.time() - t0:.0f} s", flush=True)

@@ -49,8 +49,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="write the table, figures and report from the cells done so far; run nothing "
                          "(safe while another invocation is still running)")
     ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
-    ap.add_argument("--analysis-replicates", type=int, default=None,
-                    help="the analyses use the models of the first N replicates of each cell (default: all)")
+    ap.add_argument("--analysis-replicates", nargs="+", default=None,
+                    help="the analyses use the models of the first N replicates of each cell (default: all); "
+                         "NAME=N for one analysis, e.g. 2 error-density=1")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
     ap.add_argument("--rates-from", nargs="*", default=[],
@@ -175,8 +176,7 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
         from experiments.analyses import ANALYSES
         from icwm_mj.sweep.context import SweepContext
 
-        if args.analysis_replicates is not None:
-            analyses.ANALYSIS_REPLICATES = args.analysis_replicates
+        limits = analyses.replicate_limits(args.analysis_replicates)
         if args.ablation_sigmas:
             analyses.ABLATION_SIGMAS = tuple(args.ablation_sigmas)
 
@@ -186,6 +186,7 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
             if name not in ANALYSES:
                 raise SystemExit(f"--analysis: unknown analysis {name!r} (known: {sorted(ANALYSES)})")
             t0 = time.time()
+            analyses.ANALYSIS_REPLICATES = limits.get(name, limits.get(None))
             print(f"[run] analysis {name} ...")
             try:
                 ANALYSES[name](ctx)
