@@ -1188,9 +1188,10 @@ def _section_mask_ablation(ctx, s: dict) -> str:
 def _section_structure(ctx, s: dict) -> str:
     lines = [f"{s['n_runs']} world-model runs (members) joined to the normalized spectral distance of the PCMCI+ mask "
              "discovered on their training dataset (AWM, which gets no graph, joined to the same graph: the placebo). "
-             "Our sweep has one dataset per (obs, regime, σ), so a paper cell (env, obs, σ, arch) holds one graph; the "
-             "within-cell correlation here is taken over (env, obs, arch) cells across σ and regimes, and conditioning "
-             "on σ is the partial Spearman correlation given σ.", ""]
+             "The within-cell correlation here is taken over (env, obs, arch) cells across σ and regimes, and "
+             "conditioning on σ is the partial Spearman correlation given σ. This analysis reads the models it is "
+             "given (see Coverage above); the dataset-level test over independent replicates within a σ cell is "
+             "claim C5 of the report.", ""]
     header = ["eval set", "pooled ρ (p)", "median within-cell ρ", "graph models / AWM within-cell ρ (MW p)",
               "ρ(σ, graph err)", "ρ(σ, OOD err)", "ρ(graph, OOD | σ) (p)"]
     body = []
