@@ -1125,9 +1125,9 @@ def _section_mask_ablation(ctx, s: dict) -> str:
     lines = [f"ICWM and R-ICWM retrained on the same data, config and seeds under four masks ({s['n_runs']} runs: "
              "ground truth, the sweep's discovered PCMCI+ mask, corrupted = discovered with 30% of gates softened to "
              "20% and 30% flipped, dense = all-ones); relative error MSE / Var on the evaluation sets, pairs matched "
-             "on (architecture, σ, replicate, seed, evaluation set): one pair per model configuration, training "
-             "dataset and evaluation set (the three sets of one model are not independent). Wilcoxon: two-sided "
-             "paired; CIs: bootstrap of the median.", ""]
+             "on (architecture, σ, replicate, seed): one pair per model configuration and training dataset, its "
+             "evaluation sets averaged geometrically (the sets of one trained model are not independent units). "
+             "Wilcoxon: two-sided paired; CIs: bootstrap of the median.", ""]
     header = ["group", "pairs", "GT", "discovered", "corrupted", "dense", "corrupted / discovered (95% CI)",
               "p (corr. vs disc.)", "added error (95% CI)", "p (GT vs disc.)", "GT / disc.", "p (corr. vs dense)",
               "GT ≤ disc ≤ corr"]

@@ -92,17 +92,22 @@ class GroupSummary:
         return out
 
 
-PAIR_KEYS = ("arch", "sigma", "replicate", "seed", "eval_set")
-"""A pair: one model configuration on one training dataset (replicate) and evaluation set, under every mask."""
+PAIR_KEYS = ("arch", "sigma", "replicate", "seed")
+"""A pair: one model configuration trained on one dataset (replicate) under every mask. Its evaluation
+sets are one unit (their relative errors' geometric mean): the sets of one trained model are not
+independent."""
 
 
 def _paired(rows: Sequence[Mapping], keys: Sequence[str] = PAIR_KEYS) -> dict[str, np.ndarray]:
-    """Per mask, the relative errors of the configurations every mask has, in one order."""
-    by: dict[tuple, dict[str, float]] = {}
+    """Per mask, the relative errors of the configurations every mask has, in one order (several rows of
+    one configuration and mask, e.g. its evaluation sets, averaged geometrically)."""
+    by: dict[tuple, dict[str, list[float]]] = {}
     for r in rows:
-        by.setdefault(tuple(r.get(k, 0) for k in keys), {})[str(r["mask"])] = float(r["rel_error"])
+        by.setdefault(tuple(r.get(k, 0) for k in keys), {}).setdefault(str(r["mask"]), []).append(
+            float(r["rel_error"]))
     common = sorted(k for k, v in by.items() if all(m in v for m in MASKS))
-    return {m: np.array([by[k][m] for k in common]) for m in MASKS}
+    return {m: np.array([float(np.exp(np.mean(np.log(np.maximum(by[k][m], 1e-300))))) for k in common])
+            for m in MASKS}
 
 
 def _ci(values: np.ndarray, seed: int) -> tuple[float, float]:

@@ -38,7 +38,7 @@ def _rows(cost=1.3, n_seeds=5, sigmas=(0.01, 0.5, 0.99), rng=None):
 
 def test_ablation_summary_orders_masks_and_measures_the_cost():
     (g,) = ablation_summary(_rows())
-    assert g.n_pairs == 60 and g.ordering_holds
+    assert g.n_pairs == 30 and g.ordering_holds     # one pair per trained model: its two sets are one unit
     assert g.cost == pytest.approx(1.3 * 1.5, rel=0.01)         # median (1 + σ) over σ = 0.01, 0.5, 0.99
     assert g.cost_ci[0] <= g.cost <= g.cost_ci[1]
     assert g.p_corrupted_vs_discovered < 1e-6 and g.p_gt_vs_discovered < 1e-6 and g.gt_ratio == pytest.approx(0.9)
