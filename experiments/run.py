@@ -109,6 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates, run_plan
 
+    if args.analysis or args.analysis_replicates:     # refused before any cell runs, not after the sweep
+        from experiments.analyses import ANALYSES, replicate_limits
+
+        if args.analysis and args.analysis != "all" and args.analysis not in ANALYSES:
+            raise SystemExit(f"--analysis: unknown analysis {args.analysis!r} (known: all, {', '.join(ANALYSES)})")
+        replicate_limits(args.analysis_replicates)
+
     overrides = {}
     if args.agents:
         overrides["agents"] = args.agents

@@ -125,3 +125,12 @@ def test_ray_matches_local(tiny_run, tiny_profile_file, tmp_path):
     assert len(a) == len(b) and a == b
     vals = np.array([r["value"] for r in a if r["metric"] == "mse"])
     assert np.all(np.isfinite(vals))
+
+
+def test_unknown_analysis_is_refused_before_any_cell_runs(tiny_profile_file, tmp_path):
+    for extra, field in ((("--analysis", "bogus"), "--analysis"),
+                         (("--analysis", "all", "--analysis-replicates", "nope=1"), "--analysis-replicates"),
+                         (("--analysis", "all", "--analysis-replicates", "0"), "--analysis-replicates")):
+        with pytest.raises(SystemExit, match=field):
+            main(_args(tiny_profile_file, tmp_path / "out", *extra))
+        assert not (tmp_path / "out").exists()          # nothing written
