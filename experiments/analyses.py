@@ -1379,6 +1379,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     analyses' files and ``analyses.md`` (every section) into ``OUT/ENV/PROFILE``."""
     global ABLATION_SIGMAS, ANALYSIS_REPLICATES, MATRIX_SIGMAS, UNCERTAINTY_SIGMAS
     import argparse
+    import sys
     import time
 
     from icwm_mj.sweep import CellStore, SweepContext, build_plan, load_profile
@@ -1408,7 +1409,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         MATRIX_SIGMAS = tuple(args.matrix_sigmas)
     if args.uncertainty_sigmas:
         UNCERTAINTY_SIGMAS = tuple(args.uncertainty_sigmas)
-    profile = load_profile(args.env, args.profile, path=args.profile_file)
+    from icwm_mj.sweep.profile import ProfileError
+
+    try:
+        profile = load_profile(args.env, args.profile, path=args.profile_file)
+    except ProfileError as err:                       # a bad env or preset: one line, exit 2, nothing written
+        print(f"experiments.analyses: {err}", file=sys.stderr)
+        return 2
     root = Path(args.out)
     out_dir = root / args.env / args.profile
     out_dir.mkdir(parents=True, exist_ok=True)

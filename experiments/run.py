@@ -109,6 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates, run_plan
 
+    if args.executor == "ray" and not args.dry_run:
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:   # one line, exit 2, nothing written
+            print("experiments.run: --executor ray needs Ray: pip install -e '.[ray]'", file=sys.stderr)
+            return 2
     if args.analysis or args.analysis_replicates:     # refused before any cell runs, not after the sweep
         from experiments.analyses import ANALYSES, replicate_limits
 
@@ -121,7 +127,13 @@ def main(argv: list[str] | None = None) -> int:
         overrides["agents"] = args.agents
     if args.obs:
         overrides["obs"] = args.obs
-    profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
+    from icwm_mj.sweep.profile import ProfileError
+
+    try:
+        profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
+    except ProfileError as err:                       # a bad env, preset or key: one line, exit 2
+        print(f"experiments.run: {err}", file=sys.stderr)
+        return 2
     root = Path(args.out).resolve()
     out_dir = root / args.env / args.profile
     store = CellStore(root)

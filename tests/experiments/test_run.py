@@ -134,3 +134,22 @@ def test_unknown_analysis_is_refused_before_any_cell_runs(tiny_profile_file, tmp
         with pytest.raises(SystemExit, match=field):
             main(_args(tiny_profile_file, tmp_path / "out", *extra))
         assert not (tmp_path / "out").exists()          # nothing written
+
+
+def test_bad_env_and_missing_ray_are_one_line_and_write_nothing(tiny_profile_file, tmp_path, capsys):
+    from experiments.analyses import main as analyses_main
+
+    with pytest.raises(SystemExit) as exit_run:          # argparse's choices: usage and exit 2
+        main(["--env", "nope", "--profile", "smoke", "--out", str(tmp_path / "a")])
+    assert exit_run.value.code == 2
+    capsys.readouterr()
+    assert analyses_main(["--env", "nope", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        assert main(_args(tiny_profile_file, tmp_path / "c", "--executor", "ray")) == 2
+        assert capsys.readouterr().err.strip().splitlines() == [
+            "experiments.run: --executor ray needs Ray: pip install -e '.[ray]'"]
+    assert not any((tmp_path / d).exists() for d in "abc")
