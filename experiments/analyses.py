@@ -54,8 +54,6 @@ ANALYSIS_REPLICATES: int | None = None
 """The analyses use the models of the first this many replicates of each (obs, regime, σ) cell
 (None: all; ``--replicates``): the retraining and cloud fits cost per model cell."""
 MODEL_ORDER = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix", "awm", "cvae", "focus", "bcwm")
-MASKED = ("icwm", "icwm_matrix", "ricwm", "ricwm_matrix")
-"""The sweep's soft-masked models: the vector gate (the paper's appendix) and the matrix gate."""
 ABLATION_MODELS = ("icwm", "icwm_matrix", "ricwm")
 """The models the mask ablation retrains under each mask (R-ICWM with the matrix gate costs ~4x ICWM per
 training, measured on give_way: 69 s vs 10-20 s, so it is left out of the three retrained arms)."""

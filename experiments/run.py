@@ -201,9 +201,7 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
 
         ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
         names = list(ANALYSES) if args.analysis == "all" else [args.analysis]
-        for name in names:
-            if name not in ANALYSES:
-                raise SystemExit(f"--analysis: unknown analysis {name!r} (known: {sorted(ANALYSES)})")
+        for name in names:                            # names were checked in main, before the sweep
             t0 = time.time()
             analyses.ANALYSIS_REPLICATES = limits.get(name, limits.get(None))
             print(f"[run] analysis {name} ...")

@@ -100,13 +100,7 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
         from .view import discretize
         eps = discretize(eps, view, cell=settings.cell, threshold_actions=settings.threshold_actions,
                          missing=settings.missing_flag)
-    flat = np.concatenate(eps, axis=0)
-    keep = []
-    for k in range(len(view.names)):
-        v = flat[:, k]
-        v = v[v != settings.missing_flag]
-        if v.size and v.min() != v.max():
-            keep.append(k)
+    keep = _varying_columns(eps, settings.missing_flag)
     run_names = [view.names[k] for k in keep]
     t0 = time.perf_counter()
     res = _run(algorithm, [e[:, keep] for e in eps], run_names, settings)
@@ -126,6 +120,17 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     return Discovery(result=res, view_names=tuple(view.names), view_mask=view_mask,
                      mask=expand_mask(view_mask, view, derived), seconds=seconds, algorithm=algorithm,
                      settings=settings, view=view, derived_mask=derived)
+
+
+def _varying_columns(episodes: Sequence[np.ndarray], missing: float) -> list[int]:
+    """Indices of the columns whose observed values are not all equal (a constant one breaks a CI test)."""
+    flat = np.concatenate(list(episodes), axis=0)
+    keep = []
+    for k in range(flat.shape[1]):
+        v = flat[flat[:, k] != missing, k]
+        if v.size and v.min() != v.max():
+            keep.append(k)
+    return keep
 
 
 def derived_input_mask(episodes: Sequence[np.ndarray], names: Sequence[str], view: DiscoveryView,
@@ -176,8 +181,7 @@ def derived_input_mask(episodes: Sequence[np.ndarray], names: Sequence[str], vie
         full = rebuild.complete(raw, now)
         eps.append(np.concatenate([v, full[:, [view.all_state.index(d) for d in tested]]], axis=1))
     cols = list(view.names) + tested
-    flat = np.concatenate(eps, axis=0)
-    keep = [k for k in range(len(cols)) if (lambda v: v.size and v.min() != v.max())(flat[flat[:, k] != miss, k])]
+    keep = _varying_columns(eps, miss)
     kept = [cols[k] for k in keep]
     samples = LaggedSamples([e[:, keep] for e in eps], 1, miss, kept)
     test = make_ci_test("robust_parcorr" if settings.ci_test == "gsquared" else settings.ci_test, samples)
@@ -186,11 +190,11 @@ def derived_input_mask(episodes: Sequence[np.ndarray], names: Sequence[str], vie
     for a, d in enumerate(tested):
         if d not in ix:
             continue
-        src = [samples.node(ix[s], 1) for s in view.sources(d) if s in ix]
+        sources = view.sources(d)          # first among the conditions, then the rest of the view
+        z = [samples.node(ix[q], 1) for q in (*sources, *(q for q in view.names if q not in sources)) if q in ix]
         for b, o in enumerate(outs):
             if o not in ix:
                 continue
-            z = src + [samples.node(ix[q], 1) for q in view.names if q in ix and q not in view.sources(d)]
             jobs.append((samples.node(ix[d], 1), samples.node(ix[o], 0), z))
             where.append((a, b))
     for (a, b), (_val, pv) in zip(where, test.run_many(jobs)):

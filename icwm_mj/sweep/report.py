@@ -16,7 +16,7 @@ from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 from icwm_mj.sweep.results import Results
 from icwm_mj.sweep.stages import STAGE_ORDER
-from icwm_mj.sweep.stats import dataset_units, paired_wilcoxon, stratified_spearman, verdict
+from icwm_mj.sweep.stats import common_cause, dataset_units, paired_wilcoxon, stratified_spearman, verdict
 
 ALPHA = 0.05
 
@@ -216,23 +216,19 @@ def claim_c5(r: Results, eval_set: str = "adversarial") -> dict[str, Any]:
     """The graph-error association is σ's common cause: per model, Spearman(graph error of the training
     dataset's PCMCI+ graph, the model's error), one point per dataset; 'before' within (obs, regime,
     agents) pooling σ, 'after' within (obs, regime, agents, σ), i.e. across replicates only."""
-    units = [u for u in dataset_units(r, eval_set=eval_set) if np.isfinite(u["graph_error"])
-             and np.isfinite(u["value"]) and u["sigma"] > 0]
-    if not units:
+    rows = common_cause(r, eval_set=eval_set)
+    if not rows:
         return {"verdict": "inconclusive", "text": f"no {eval_set} rows with a graph error."}
     lines = ["| model | ρ before (σ pooled) | p | n | ρ after (within σ, across replicates) | p | n / cells | "
              "MSE / persistence | in reach |", "|---|---|---|---|---|---|---|---|---|"]
     table = {}
-    for model in sorted({u["model"] for u in units}) + ["all"]:
-        g = units if model == "all" else [u for u in units if u["model"] == model]
-        x, y = [u["graph_error"] for u in g], [u["value"] for u in g]
-        gb = [(u["obs"], u["regime"], u["agents"], u["model"]) for u in g]
-        ga = [(u["obs"], u["regime"], u["agents"], u["model"], u["sigma"]) for u in g]
-        before, after = stratified_spearman(x, y, gb), stratified_spearman(x, y, ga)
-        ok, ratio = _reach(g)
-        table[model] = {"before": before, "after": after, "reach": ok, "ratio": ratio}
-        lines.append(f"| {model} | {_fmt(before.rho, 2)} | {_fmt(before.p)} | {before.n} | {_fmt(after.rho, 2)} | "
-                     f"{_fmt(after.p)} | {after.n} / {after.groups} | {_fmt(ratio, 3)} | {'yes' if ok else 'no'} |")
+    for row in rows:
+        before, after = row["before"], row["after"]
+        ok, ratio = _reach(row["units"])
+        table[row["model"]] = {"before": before, "after": after, "reach": ok, "ratio": ratio}
+        lines.append(f"| {row['model']} | {_fmt(before.rho, 2)} | {_fmt(before.p)} | {before.n} | "
+                     f"{_fmt(after.rho, 2)} | {_fmt(after.p)} | {after.n} / {after.groups} | {_fmt(ratio, 3)} | "
+                     f"{'yes' if ok else 'no'} |")
     allrow, awm = table["all"], table.get("awm")
     before, after = allrow["before"], allrow["after"]
     enough = after.groups >= 4 and after.n >= 20

@@ -8,6 +8,7 @@
 * :func:`dataset_units` — one unit per (training dataset, model): the claims' independent unit. The K
   members of one ensemble share their dataset, so they are averaged, never counted as K points.
 * :func:`paired_wilcoxon` — a paired log-ratio test over datasets (e.g. ICWM vs AWM on each dataset).
+* :func:`common_cause` — claim C5's before / after conditioning on σ, per model, on dataset units.
 """
 
 from __future__ import annotations
@@ -137,3 +138,20 @@ def paired_wilcoxon(a: Sequence[float], b: Sequence[float]) -> PairedTest:
     identical = bool(np.allclose(d, 0.0, atol=1e-12))
     p = float(stats.wilcoxon(d).pvalue) if d.size >= 5 and not identical else float("nan")
     return PairedTest(float(np.exp(np.median(d))), p, int(d.size), identical)
+
+
+def common_cause(r, *, eval_set: str = "adversarial", metric: str = "delta_variance") -> list[dict]:
+    """Per model, then ``all``: Spearman(graph error of the training dataset, the model's error), one unit
+    per dataset (σ > 0), within (obs, regime, agents, model) cells pooling σ (``before``) and within
+    (obs, regime, agents, model, σ) cells, i.e. across replicates only (``after``); ``units`` are the
+    :func:`dataset_units` each row used."""
+    units = [u for u in dataset_units(r, eval_set=eval_set, metric=metric)
+             if np.isfinite(u["graph_error"]) and np.isfinite(u["value"]) and u["sigma"] > 0]
+    out = []
+    for model in sorted({u["model"] for u in units}) + (["all"] if units else []):
+        g = units if model == "all" else [u for u in units if u["model"] == model]
+        x, y = [u["graph_error"] for u in g], [u["value"] for u in g]
+        cell = [(u["obs"], u["regime"], u["agents"], u["model"]) for u in g]
+        out.append({"model": model, "units": g, "before": stratified_spearman(x, y, cell),
+                    "after": stratified_spearman(x, y, [c + (u["sigma"],) for c, u in zip(cell, g)])})
+    return out

@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from icwm_mj.sweep.results import Results  # noqa: E402
-from icwm_mj.sweep.stats import stratified_spearman  # noqa: E402
+from icwm_mj.sweep.stats import common_cause  # noqa: E402
 
 MODEL_ORDER = ("awm", "icwm", "icwm_matrix", "ricwm", "ricwm_matrix", "cvae", "focus", "bcwm")
 MODEL_LABEL = {"awm": "AWM", "icwm": "ICWM", "icwm_matrix": "ICWM (matrix gate)", "ricwm": "R-ICWM",
@@ -161,23 +161,9 @@ def fig3_error_vs_graph(r: Results, folder: Path, metric: str = "delta_variance"
 
 
 def common_cause_table(r: Results, metric: str = "delta_variance") -> list[dict]:
-    """Per model: within-cell Spearman(graph error, adversarial error), one point per training dataset
-    (members averaged), cells = (obs, regime, model) pooling σ ("before") and (obs, regime, model, σ),
-    i.e. across replicates only ("after conditioning on σ")."""
-    from icwm_mj.sweep.stats import dataset_units
-
-    units = [u for u in dataset_units(r, eval_set="adversarial", metric=metric)
-             if np.isfinite(u["graph_error"]) and np.isfinite(u["value"]) and u["sigma"] > 0]
-    out = []
-    for m in sorted({u["model"] for u in units}) + ["all"]:
-        g = units if m == "all" else [u for u in units if u["model"] == m]
-        if not g:
-            continue
-        x, y = [u["graph_error"] for u in g], [u["value"] for u in g]
-        before = stratified_spearman(x, y, [(u["obs"], u["regime"], u["model"]) for u in g])
-        after = stratified_spearman(x, y, [(u["obs"], u["regime"], u["model"], u["sigma"]) for u in g])
-        out.append({"model": m, "before": before, "after": after})
-    return out
+    """Claim C5's table (:func:`icwm_mj.sweep.stats.common_cause`) on the adversarial set: per model the
+    within-cell Spearman(graph error, adversarial error) before and after conditioning on σ."""
+    return common_cause(r, eval_set="adversarial", metric=metric)
 
 
 def fig3_common_cause(r: Results, folder: Path, table: list[dict] | None = None) -> Path | None:
