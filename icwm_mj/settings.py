@@ -18,9 +18,10 @@ The paper's values for every env: ``alpha_level`` 0.005, ``pc_alpha`` 0.1, ``tau
 "missing padding length 5"; ``pcmciplus`` pools episodes as separate datasets, the exact form of
 that intent). The CI test is robust_parcorr except in two_door, where the paper runs G² on
 MiniGrid's discrete state; our two_door is continuous, so its setting names the CI test chosen
-by measurement (README, "Discovery") and ``discretize`` says whether it runs on the discretized view.
+by measurement (docs/measurements.md, "Causal discovery") and ``discretize`` says whether it runs on
+the discretized view.
 
-How determinism is handled (measured, README "Discovery"): with ``max_conds_px = 0`` the MCI
+How determinism is handled (measured, docs/measurements.md, "Causal discovery"): with ``max_conds_px = 0`` the MCI
 condition set of X -> Y is Y's strongest lagged parents only, so a deterministic update
 (semi-implicit Euler: x' = x + dt (v (1 - drag) + k u)) never makes Y an exact function of the
 conditions, and the "exact linear function -> p = 1" rule of ``ci_tests`` does not fire on true
@@ -250,7 +251,7 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
         mappo=MappoConfig(), bar=0.95, shaping="none",
         cardinality={(2, "full"): 315_700, (2, "partial"): 285_285, (3, None): 35_376, (4, None): 74_496},
         probe_resolution=0.1,
-        # measured (README "Discovery", paper-size data, 5 seeds, PCMCI+ SHD at σ = 0.99 / 0.01):
+        # measured (docs/measurements.md, "Causal discovery", paper-size data, 5 seeds, PCMCI+ SHD at σ = 0.99 / 0.01):
         # parcorr on 1%-sd observation noise 4.8 / 14.4 (robust_parcorr 4.4 / 37.4); own_past on
         # (off: 5.8 / 23.2)
         discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, own_past=True)),
@@ -259,7 +260,7 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
         obs_modes=("full", "noisy"), agent_counts=(2,), scene=SceneRules(goals="fixed"),
         mappo=MappoConfig(actor_cells=16, critic_cells=16), bar=0.90, shaping="bay",
         cardinality={(2, None): 30_030}, cardinality_high={(2, None): 119_886}, probe_resolution=0.04,
-        # measured (README "Discovery", as above): parcorr on 1%-sd observation noise 2.6 / 36.4
+        # measured (docs/measurements.md, "Causal discovery", as above): parcorr on 1%-sd observation noise 2.6 / 36.4
         # (robust_parcorr 3.2 / 51.4); own_past finds ux -> x, which tigramite's PC1 drops in its
         # unconditional test (off: 3.6 / 46.0, AUROC 0.955 instead of 0.987)
         discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, own_past=True)),
@@ -272,7 +273,7 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
                           entropy_coeff=0.001),
         binary_actions=(2,), bar=0.90, shaping="doors",
         cardinality={(2, None): 84_000}, cardinality_high={(2, None): 2_021_250}, probe_per_cell=200,
-        # measured (README "Discovery", as above, against ground truth version 4): parcorr on
+        # measured (docs/measurements.md, "Causal discovery", as above, against ground truth version 4): parcorr on
         # 1%-sd observation noise 9.4 / 51.6 (robust_parcorr 14.4 / 112.4); the heading as its
         # angle (cos/sin: 17.2 / 108.8); max_conds_px unlimited (px 0: 17.2 / 93.2, px 1: 8.6 /
         # 76.6); own_past off (on: 14.2 / 48.2). G² on the discretized view (seed 0, σ = 0.99):

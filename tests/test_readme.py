@@ -1,4 +1,4 @@
-"""Every Python snippet of the README runs as written (each in a fresh interpreter)."""
+"""Every Python snippet of the README and of docs/ runs as written (each in a fresh interpreter)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SNIPPETS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+SNIPPETS = [code for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+            for code in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
 
 
 def test_the_readme_has_snippets():

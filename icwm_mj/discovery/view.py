@@ -9,7 +9,7 @@ tags, and the way a mask over it extends to every model input and output.
   the yaw rate additively (yaw' = yaw + ω dt), while on the components the rotation is a product
   (sin' = sin cos(ω dt) + cos sin(ω dt)): given sin, sin' depends on cos only through |cos| when
   the turn rate is symmetric, so sin' is independent of cos given sin and no CI test can find
-  that edge (measured: README "Discovery").
+  that edge (measured: docs/measurements.md, "Causal discovery").
 * **derived** (left out of discovery and scoring): exact functions of view variables and of
   layout constants. Their definitions, by tag:
 
