@@ -39,6 +39,7 @@ from icwm_mj.evaluation import layout_shift as ls
 from icwm_mj.evaluation import structure as st
 from icwm_mj.evaluation import uncertainty as un
 from icwm_mj.io import atomic_write_text
+from icwm_mj.sweep.report import fmt, uniform_tables
 
 VERSION = 1
 FIG_SIGMAS = (0.01, 0.5, 0.99)
@@ -99,15 +100,6 @@ def _f(x: Any) -> float:
     return v
 
 
-def _fmt(x: Any, digits: int = 3) -> str:
-    v = _f(x)
-    if not math.isfinite(v):
-        return "–"
-    if v != 0 and (abs(v) < 10 ** -(digits - 1) or abs(v) >= 10 ** 5):
-        return f"{v:.{max(1, digits - 1)}e}"
-    return f"{v:.{digits}g}"
-
-
 def _write_csv(path: Path, rows: Sequence[dict]) -> None:
     if not rows:
         atomic_write_text(path, "")
@@ -152,7 +144,7 @@ def render_section(ctx, name: str) -> str:
     s = json.loads((ctx.results_dir / f"{name}.json").read_text())
     cov = s.get("coverage", "*Coverage: the models listed are the sweep's cells finished when the analysis ran.*")
     text = cov + "\n\n" + fn(ctx, s)
-    atomic_write_text(ctx.results_dir / f"{name}.md", f"## {title} (`--analysis {name}`)\n\n{text}\n")
+    atomic_write_text(ctx.results_dir / f"{name}.md", uniform_tables(f"## {title} (`--analysis {name}`)\n\n{text}\n"))
     return text
 
 
@@ -318,10 +310,10 @@ def _sigma_label(s: float) -> str:
 # ==================================================================== error-density
 def error_density(ctx) -> dict:
     """Per-cell error maps, r_z, flagged cells and the paper's table for every model of the sweep."""
-    from icwm_mj.viz.ood import error_density_figure
+    from icwm_mj.viz.ood import density_scale, error_density_figure
 
     models = _model_cells(ctx)
-    rows, table, panels = [], [], {}
+    rows, table, panels, owner = [], [], {}, {}
     layout = _base_layout(ctx.env, ctx.profile.agents[0])
     res = None
     for m in models:
@@ -342,24 +334,29 @@ def error_density(ctx) -> dict:
             cen, vals, flagged = ed.merged_cells(maps["model"])
             zone = ed.interaction_zone(layout, cen, maps["model"][0].grid.pin_position)
             res = maps["model"][0].grid.resolution
-            panels[(f"{NAMES.get(m.tags['model'], m.tags['model'])} {_sigma_label(m.tags['sigma'])}",
-                    f"{m.tags['obs']} / {m.tags['regime']}")] = {
+            key = (f"{NAMES.get(m.tags['model'], m.tags['model'])} {_sigma_label(m.tags['sigma'])}",
+                   f"{m.tags['obs']} / {m.tags['regime']}")
+            owner[key] = m.tags["model"]
+            panels[key] = {
                 "centres": cen, "values": vals, "flagged": flagged, "zone": zone,
                 "pins": [mp.grid.pin_position for mp in maps["model"]],
-                "label": f"e={_fmt(s['model']['err'])} r_z={_fmt(s['model']['r_z'], 2)} "
-                         f"(persist. e={_fmt(s['persistence']['err'])})"}
+                "label": f"e={fmt(s['model']['err'])} r_z={fmt(s['model']['r_z'], 2)} "
+                         f"(persist. e={fmt(s['persistence']['err'])})"}
     ctx.add_rows("error-density", rows)
     _write_csv(ctx.results_dir / "error-density.csv", table)
-    fig = None
-    if panels:
-        row_labels = list(dict.fromkeys(k[0] for k in panels))
+    figs = []
+    if panels:            # one page per model (rows σ, columns obs / regime), one colour scale for all pages
         col_labels = list(dict.fromkeys(k[1] for k in panels))
         lidar = LIDAR_RANGE if ctx.env == "navigation" else None
-        fig = error_density_figure(ctx.figures_dir / "error-density.png", layout, panels, res, row_labels, col_labels,
-                                   title=f"{ctx.env}: per-cell error of the frozen models on the grid probes",
-                                   lidar_range=lidar)
+        scale = density_scale(panels)
+        for model in dict.fromkeys(owner.values()):
+            mine = {k: v for k, v in panels.items() if owner[k] == model}
+            figs.append(error_density_figure(
+                ctx.figures_dir / f"error-density-{model}.png", layout, mine, res,
+                list(dict.fromkeys(k[0] for k in mine)), col_labels, scale=scale, lidar_range=lidar,
+                title=f"{ctx.env}: per-cell error of the frozen {NAMES.get(model, model)} models on the grid probes"))
     summary = {"env": ctx.env, "profile": ctx.profile.name, "settings": _settings(ctx), "table": table,
-               "figure": fig.name if fig else None}
+               "figures": [f.name for f in figs]}
     _write_summary(ctx, "error-density", summary)
     return summary
 
@@ -430,8 +427,8 @@ def layout_shift(ctx) -> dict:
                 _, raw, nov = _merge_by_centre(s_.centres, s_.shifted, s_.novel)
                 dpanels[(f"{NAMES[m.tags['model']]} {_sigma_label(m.tags['sigma'])}", sh)] = {
                     "centres": cen, "delta": d, "shifted": raw, "novel": nov,
-                    "label": f"ρ_dyn={_fmt(rat['model'].rho_dyn, 2)} ρ_pos={_fmt(rat['model'].rho_pos, 2)}"
-                             + (f" novel/shared={_fmt(ns.ratio, 2)}" if ns.n_novel else "")}
+                    "label": f"ρ_dyn={fmt(rat['model'].rho_dyn, 2)} ρ_pos={fmt(rat['model'].rho_pos, 2)}"
+                             + (f" novel/shared={fmt(ns.ratio, 2)}" if ns.n_novel else "")}
     ctx.add_rows("layout-shift", rows)
     _write_csv(ctx.results_dir / "layout-shift.csv", ratios)
     _write_csv(ctx.results_dir / "layout-shift-novel.csv", novel)
@@ -964,12 +961,12 @@ def _section_error_density(ctx, s: dict) -> str:
             if r is None:
                 row += ["–"] * 5
                 continue
-            rz = _fmt(r["model_r_z"], 2)
-            row += [_fmt(r["model_err"]), f"{'**' + rz + '**' if _f(r['model_r_z']) > 1 else rz} "
-                                          f"({_fmt(r['model_p_zone'], 2)})",
-                    _fmt(r.get("model_flagged_share"), 2), f"{_fmt(r['persistence_err'])} / "
-                                                           f"{_fmt(r['persistence_r_z'], 2)}",
-                    f"{_fmt(r['linear_err'])} / {_fmt(r['linear_r_z'], 2)}"]
+            rz = fmt(r["model_r_z"], 2)
+            row += [fmt(r["model_err"]), f"{'**' + rz + '**' if _f(r['model_r_z']) > 1 else rz} "
+                                          f"({fmt(r['model_p_zone'], 2)})",
+                    fmt(r.get("model_flagged_share"), 2), f"{fmt(r['persistence_err'])} / "
+                                                           f"{fmt(r['persistence_r_z'], 2)}",
+                    f"{fmt(r['linear_err'])} / {fmt(r['linear_r_z'], 2)}"]
         if paper:
             for o, rg in conds:
                 v = paper.get((o, rg), {}).get(model, {}).get(sigma)
@@ -992,23 +989,23 @@ def _section_error_density(ctx, s: dict) -> str:
                 claims.append(f"- Paper: {NAMES[model]} (full, N) carries a large bay ratio at σ = 0.99 "
                               f"({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.99][1]}) that falls below 1 at σ = "
                               f"0.01 ({PAPER_ED_GIVE_WAY[('full', 'normal')][model][0.01][1]}). Ours: r_z = "
-                              f"{_fmt(hi['model_r_z'], 3)} (p = {_fmt(hi['model_p_zone'], 2)}) at 0.99: "
-                              f"{_verdict(big)}; {_fmt(lo['model_r_z'], 3)} (p = {_fmt(lo['model_p_zone'], 2)}) at "
+                              f"{fmt(hi['model_r_z'], 3)} (p = {fmt(hi['model_p_zone'], 2)}) at 0.99: "
+                              f"{_verdict(big)}; {fmt(lo['model_r_z'], 3)} (p = {fmt(lo['model_p_zone'], 2)}) at "
                               f"0.01: {_verdict(small)}.")
         c, i = get("cvae", 0.99), get("icwm", 0.99)
         if c and i:
             ok = _f(c["model_r_z"]) < _f(i["model_r_z"])
             claims.append("- Paper: C-VAE's map is much flatter than the causal models' at σ = 0.99 (bay ratio 2.46 "
-                          f"vs ICWM 48.96). Ours: C-VAE r_z = {_fmt(c['model_r_z'], 3)} vs ICWM "
-                          f"{_fmt(i['model_r_z'], 3)}: {_verdict(ok)}.")
+                          f"vs ICWM 48.96). Ours: C-VAE r_z = {fmt(c['model_r_z'], 3)} vs ICWM "
+                          f"{fmt(i['model_r_z'], 3)}: {_verdict(ok)}.")
         levels = []
         for sigma in (0.99, 0.5, 0.01):
             r = get("icwm", sigma)
             pv = PAPER_ED_GIVE_WAY[("full", "normal")]["icwm"][sigma][0]
             if r:
                 ok = 1 / 3 <= _f(r["model_err"]) / pv <= 3
-                levels.append(f"σ = {sigma:g}: ours {_fmt(r['model_err'])} vs paper {pv} ({_verdict(ok)}, within 3x; "
-                              f"persistence {_fmt(r['persistence_err'])}, linear {_fmt(r['linear_err'])})")
+                levels.append(f"σ = {sigma:g}: ours {fmt(r['model_err'])} vs paper {pv} ({_verdict(ok)}, within 3x; "
+                              f"persistence {fmt(r['persistence_err'])}, linear {fmt(r['linear_err'])})")
         if levels:
             claims.append("- Global error level, ICWM full/N (Eq. err-dyn normalized by the training targets' std, so "
                           "it compares within an env only): " + "; ".join(levels) + ".")
@@ -1028,10 +1025,12 @@ def _section_error_density(ctx, s: dict) -> str:
                   "exploratory data is what teaches the model the interaction region\"); we compare by the printed σ "
                   "label, which reference/paper-notes.md takes as the random-action probability.")
     lines += claims
-    if s.get("figure"):
-        lines += ["", f"![error density](figures/{s['figure']})", "",
-                  f"*Figure (error-density.png): per-cell err over the {ctx.env} geometry (walls grey, doors "
-                  "coloured), rows model × σ, columns observation / regime, one log colour scale; magenta squares: the "
+    figures = s.get("figures") or ([s["figure"]] if s.get("figure") else [])
+    if figures:
+        lines += [""] + [f"![error density](figures/{f})" for f in figures] + [
+                  "", f"*Figures (error-density-MODEL.png, one page per model): per-cell err over the {ctx.env} "
+                  "geometry (walls grey, doors coloured), rows σ, columns observation / regime, one log colour scale "
+                  "across the pages; magenta squares: the "
                   "pinned agent of each averaged dataset; dashed cyan: the a-priori interaction zone; gold dots: cells "
                   "flagged by the BH-corrected MMD tests; labels: global err and r_z, persistence's err beside.*"]
     return "\n".join(lines)
@@ -1052,8 +1051,8 @@ def _section_layout_shift(ctx, s: dict) -> str:
             continue
         pv = (PAPER_SHIFT_GIVE_WAY.get((r["shift"], r["obs"], r["regime"]), {}).get(r["model"])
               if ctx.env == "give_way" else None)
-        body.append([r["shift"], r["obs"], r["regime"], NAMES.get(r["model"], r["model"]), _fmt(r["rho_dyn"], 2),
-                     _fmt(r["rho_pos"], 2), _fmt(r["persistence_rho_dyn"], 2), _fmt(r["linear_rho_dyn"], 2),
+        body.append([r["shift"], r["obs"], r["regime"], NAMES.get(r["model"], r["model"]), fmt(r["rho_dyn"], 2),
+                     fmt(r["rho_pos"], 2), fmt(r["persistence_rho_dyn"], 2), fmt(r["linear_rho_dyn"], 2),
                      f"{pv[0]} / {pv[1]}" if pv else "–"])
     lines += [f"At σ = {sig:g}:" if sig is not None else "", "", _md_table(header, body), ""]
     for sh in s["shifts"]:
@@ -1065,14 +1064,14 @@ def _section_layout_shift(ctx, s: dict) -> str:
         md, mp = float(np.median([r["rho_dyn"] for r in sel])), float(np.median([r["rho_pos"] for r in sel]))
         ok_d, ok_p = _in(md, *rng["rho_dyn"]), _in(mp, *rng["rho_pos"])
         lines.append(f"- {sh}: paper ρ_dyn in {rng['rho_dyn']}, ρ_pos in {rng['rho_pos']}; ours (median over models, "
-                     f"obs, regimes at σ = {sig:g}) ρ_dyn = {_fmt(md, 2)} ({_verdict(ok_d)}), ρ_pos = {_fmt(mp, 2)} "
+                     f"obs, regimes at σ = {sig:g}) ρ_dyn = {fmt(md, 2)} ({_verdict(ok_d)}), ρ_pos = {fmt(mp, 2)} "
                      f"({_verdict(ok_p)}).")
     nov = [n for n in s["novel"] if n["n_novel"] > 0]
     if nov:
         lines += ["", "Novel cells (reachable only on the shifted layout): median err there over the shared-cell "
                       "median.", ""]
         body = [[n["shift"], n["obs"], n["regime"], NAMES.get(n["model"], n["model"]), f"{n['sigma']:g}", n["n_novel"],
-                 _fmt(n["median_novel"]), _fmt(n["median_shared"]), _fmt(n["ratio"], 3), _fmt(n["share_above_5x"], 2)]
+                 fmt(n["median_novel"]), fmt(n["median_shared"]), fmt(n["ratio"], 3), fmt(n["share_above_5x"], 2)]
                 for n in nov if n["model"] in ("icwm", "awm", "ricwm", "cvae")]
         lines += [_md_table(["shift", "obs", "regime", "model", "σ", "novel cells (both datasets)", "median novel",
                              "median shared", "ratio", "share > 5x"], body), ""]
@@ -1085,14 +1084,14 @@ def _section_layout_shift(ctx, s: dict) -> str:
             ok = (None if not (math.isfinite(a01) and math.isfinite(a05))
                   else (a01 > 5 and i01 > 5 and a01 > a05 and i01 > i05))
             lines.append(f"- Paper (Easy, full): novel/shared = 75x (AWM), 36x (ICWM) at σ = 0.01, about 1x at 0.5; "
-                         f"96 novel cells per dataset. Ours: AWM {_fmt(a01, 3)}x, ICWM {_fmt(i01, 3)}x at 0.01; "
-                         f"{_fmt(a05, 3)}x, {_fmt(i05, 3)}x at 0.5; {nov[0]['n_novel'] // 2} novel cells per dataset "
+                         f"96 novel cells per dataset. Ours: AWM {fmt(a01, 3)}x, ICWM {fmt(i01, 3)}x at 0.01; "
+                         f"{fmt(a05, 3)}x, {fmt(i05, 3)}x at 0.5; {nov[0]['n_novel'] // 2} novel cells per dataset "
                          f"(our widened bay is reachable over its whole width): {_verdict(ok)}.")
     if s.get("velocity"):
         v = s["velocity"]
         lines += ["", "Velocity channel: median log10 err_vel of R-ICWM minus ICWM per region (below 0: R-ICWM better) "
                   "against the region's median training speed.", ""]
-        body = [[x["layout"], f"{x['sigma']:g}", x["region"], _fmt(x["speed"], 3), _fmt(x["delta_log10"], 2)]
+        body = [[x["layout"], f"{x['sigma']:g}", x["region"], fmt(x["speed"], 3), fmt(x["delta_log10"], 2)]
                 for x in v]
         lines += [_md_table(["layout", "σ", "region", "training speed (m/s)", "Δlog10 R-ICWM − ICWM"], body), ""]
         notch = [x for x in v
@@ -1103,8 +1102,8 @@ def _section_layout_shift(ctx, s: dict) -> str:
             nm, wm = (float(np.median([x["delta_log10"] for x in notch])),
                       float(np.median([x["delta_log10"] for x in wall])))
             lines.append("- Paper: R-ICWM's edge grows as the training speed drops (Wall −0.11..+0.34, Notch −0.55 at "
-                         f"σ = 0.5, −1.26 at 0.99). Ours (source layout, median over σ): Wall {_fmt(wm, 2)}, Notch "
-                         f"{_fmt(nm, 2)}: {_verdict(nm < wm and nm < 0)}.")
+                         f"σ = 0.5, −1.26 at 0.99). Ours (source layout, median over σ): Wall {fmt(wm, 2)}, Notch "
+                         f"{fmt(nm, 2)}: {_verdict(nm < wm and nm < 0)}.")
     captions = {"layout-shift-delta.png": "Δ(x, y) = err_shifted − err_source per cell over each shifted layout's "
                                           "geometry (symmetric-log diverging scale); hatched: cells with no source "
                                           "counterpart, coloured by their raw error; labels: ρ_dyn, ρ_pos and the "
@@ -1132,39 +1131,39 @@ def _section_mask_ablation(ctx, s: dict) -> str:
     body = []
     for gset, tag in ((s["groups"], "input"), (s.get("matrix_groups", []), "matrix gate")):
         for g in gset:
-            body.append([f"{g['env']}/{g['obs']} ({tag})", g["n_pairs"], _fmt(g["median_ground_truth"]),
-                         _fmt(g["median_discovered"]), _fmt(g["median_corrupted"]), _fmt(g["median_dense"]),
-                         f"{_fmt(g['corruption_cost'], 3)} ({_fmt(g['cost_ci_low'], 3)}–{_fmt(g['cost_ci_high'], 3)})",
-                         _fmt(g["p_corrupted_vs_discovered"], 2),
-                         f"{_fmt(g['added_error'])} ({_fmt(g['added_ci_low'])}–{_fmt(g['added_ci_high'])})",
-                         _fmt(g["p_gt_vs_discovered"], 2), _fmt(g["gt_over_discovered"], 3),
-                         _fmt(g["p_corrupted_vs_dense"], 2), "yes" if g["ordering_holds"] else "no"])
+            body.append([f"{g['env']}/{g['obs']} ({tag})", g["n_pairs"], fmt(g["median_ground_truth"]),
+                         fmt(g["median_discovered"]), fmt(g["median_corrupted"]), fmt(g["median_dense"]),
+                         f"{fmt(g['corruption_cost'], 3)} ({fmt(g['cost_ci_low'], 3)}–{fmt(g['cost_ci_high'], 3)})",
+                         fmt(g["p_corrupted_vs_discovered"], 2),
+                         f"{fmt(g['added_error'])} ({fmt(g['added_ci_low'])}–{fmt(g['added_ci_high'])})",
+                         fmt(g["p_gt_vs_discovered"], 2), fmt(g["gt_over_discovered"], 3),
+                         fmt(g["p_corrupted_vs_dense"], 2), "yes" if g["ordering_holds"] else "no"])
     lines += [_md_table(header, body), ""]
     for g in s["groups"]:
         cost, p = _f(g["corruption_cost"]), _f(g["p_corrupted_vs_discovered"])
         direction = None if p > 0.05 else (cost > 1)
         size = _in(cost, 1.14, 1.48)
         lines.append(f"- {g['env']}/{g['obs']}: paper: corruption costs 1.14–1.48x in five groups (p ≤ 3e-4), "
-                     f"give_way/full marginal (p = 0.10). Ours: {_fmt(cost, 3)}x (95% CI {_fmt(g['cost_ci_low'], 3)}–"
-                     f"{_fmt(g['cost_ci_high'], 3)}), p = {_fmt(p, 2)}: direction {_verdict(direction)}, size "
+                     f"give_way/full marginal (p = 0.10). Ours: {fmt(cost, 3)}x (95% CI {fmt(g['cost_ci_low'], 3)}–"
+                     f"{fmt(g['cost_ci_high'], 3)}), p = {fmt(p, 2)}: direction {_verdict(direction)}, size "
                      f"{_verdict(size)}.")
         lines.append(f"  Ordering GT ≤ discovered ≤ corrupted: {_verdict(bool(g['ordering_holds']))} "
-                     f"(medians {_fmt(g['median_ground_truth'])} / {_fmt(g['median_discovered'])} / "
-                     f"{_fmt(g['median_corrupted'])}); corrupted worse than dense (paper: every group): "
+                     f"(medians {fmt(g['median_ground_truth'])} / {fmt(g['median_discovered'])} / "
+                     f"{fmt(g['median_corrupted'])}); corrupted worse than dense (paper: every group): "
                      f"""{_verdict(None if _f(g['p_corrupted_vs_dense']) > 0.05
                                    else _f(g['median_corrupted']) > _f(g['median_dense']))} """
-                     f"(dense {_fmt(g['median_dense'])}, p = {_fmt(g['p_corrupted_vs_dense'], 2)}).")
+                     f"(dense {fmt(g['median_dense'])}, p = {fmt(g['p_corrupted_vs_dense'], 2)}).")
         if ctx.env == "give_way":
             lines.append(f"  Paper: in give_way ground truth matches discovered. Ours GT / discovered = "
-                         f"{_fmt(g['gt_over_discovered'], 3)} (p = {_fmt(g['p_gt_vs_discovered'], 2)}): "
+                         f"{fmt(g['gt_over_discovered'], 3)} (p = {fmt(g['p_gt_vs_discovered'], 2)}): "
                          f"""{_verdict(_f(g['p_gt_vs_discovered']) > 0.05
                                        or abs(_f(g['gt_over_discovered']) - 1) < 0.1)}.""")
     if s.get("open_share"):
         os_ = s["open_share"]
-        lines.append("- Share of open input gates (≥ 0.5): " + ", ".join(f"{k} {_fmt(v, 2)}" for k, v in os_.items())
+        lines.append("- Share of open input gates (≥ 0.5): " + ", ".join(f"{k} {fmt(v, 2)}" for k, v in os_.items())
                      + " (paper: PCMCI keeps 94% of give_way's inputs open).")
     for k, (rho, p) in s.get("sigma_trend", {}).items():
-        lines.append(f"- Corruption cost vs σ ({k}): Spearman ρ = {_fmt(rho, 2)} (p = {_fmt(p, 2)}); paper: rises with "
+        lines.append(f"- Corruption cost vs σ ({k}): Spearman ρ = {fmt(rho, 2)} (p = {fmt(p, 2)}); paper: rises with "
                      "σ in five of six groups: "
                      f"{_verdict(None if not math.isfinite(_f(p)) or _f(p) > 0.05 else _f(rho) > 0)}.")
     mg = {g["obs"]: g for g in s.get("matrix_groups", [])}
@@ -1174,7 +1173,7 @@ def _section_mask_ablation(ctx, s: dict) -> str:
             lines.append(f"- Matrix gate ({obs}): ordering GT ≤ disc ≤ corr "
                          f"{'holds' if g['ordering_holds'] else 'does not hold'} (input gate: "
                          f"{'holds' if ig[obs]['ordering_holds'] else 'does not hold'}); corruption cost "
-                         f"{_fmt(g['corruption_cost'], 3)}x vs {_fmt(ig[obs]['corruption_cost'], 3)}x with the input "
+                         f"{fmt(g['corruption_cost'], 3)}x vs {fmt(ig[obs]['corruption_cost'], 3)}x with the input "
                          "gate.")
     lines += _figure_lines(s.get("figures", []),
                            "(a) each mask's relative error over the discovered mask's on the same (obs, architecture, "
@@ -1195,26 +1194,26 @@ def _section_structure(ctx, s: dict) -> str:
     body = []
     for ev, v in s["per_eval_set"].items():
         pl, sg = v["placebo"], v["sigma"]
-        body.append([ev, f"{_fmt(v['pooled']['rho'], 2)} ({_fmt(v['pooled']['p_value'], 2)})",
-                     _fmt(v["median_within"], 2),
-                     f"{_fmt(pl['median_rho_graph'], 2)} / {_fmt(pl['median_rho_awm'], 2)} "
-                     f"({_fmt(pl['p_mannwhitney'], 2)})",
-                     _fmt(sg["rho_sigma_graph"], 2), _fmt(sg["rho_sigma_ood"], 2),
-                     f"{_fmt(sg['rho_graph_ood_given_sigma'], 2)} ({_fmt(sg['p_graph_ood_given_sigma'], 2)})"])
+        body.append([ev, f"{fmt(v['pooled']['rho'], 2)} ({fmt(v['pooled']['p_value'], 2)})",
+                     fmt(v["median_within"], 2),
+                     f"{fmt(pl['median_rho_graph'], 2)} / {fmt(pl['median_rho_awm'], 2)} "
+                     f"({fmt(pl['p_mannwhitney'], 2)})",
+                     fmt(sg["rho_sigma_graph"], 2), fmt(sg["rho_sigma_ood"], 2),
+                     f"{fmt(sg['rho_graph_ood_given_sigma'], 2)} ({fmt(sg['p_graph_ood_given_sigma'], 2)})"])
     lines += [_md_table(header, body), ""]
     adv = s["per_eval_set"].get("adversarial")
     if adv:
         w, pl, sg = adv["median_within"], adv["placebo"], adv["sigma"]
         lines.append(f"- Paper: within-cell ρ = +0.59 under adversarial evaluation, AWM placebo +0.69 (no difference, "
-                     f"p = 0.29). Ours: {_fmt(w, 2)}; graph models {_fmt(pl['median_rho_graph'], 2)} vs AWM "
-                     f"{_fmt(pl['median_rho_awm'], 2)} (p = {_fmt(pl['p_mannwhitney'], 2)}): placebo "
+                     f"p = 0.29). Ours: {fmt(w, 2)}; graph models {fmt(pl['median_rho_graph'], 2)} vs AWM "
+                     f"{fmt(pl['median_rho_awm'], 2)} (p = {fmt(pl['p_mannwhitney'], 2)}): placebo "
                      f"""{_verdict(None if not math.isfinite(_f(pl['p_mannwhitney']))
                                    else _f(pl['p_mannwhitney']) > 0.05)} """
                      f"(graph and graph-free models indistinguishable).")
         lines.append("- Paper: σ drives both (ρ(σ, graph) = −0.75, ρ(σ, OOD) = −0.48); given σ the graph-OOD "
-                     f"correlation is −0.01. Ours: {_fmt(sg['rho_sigma_graph'], 2)}, {_fmt(sg['rho_sigma_ood'], 2)}; "
-                     f"given σ {_fmt(sg['rho_graph_ood_given_sigma'], 2)} (p = "
-                     f"{_fmt(sg['p_graph_ood_given_sigma'], 2)}): "
+                     f"correlation is −0.01. Ours: {fmt(sg['rho_sigma_graph'], 2)}, {fmt(sg['rho_sigma_ood'], 2)}; "
+                     f"given σ {fmt(sg['rho_graph_ood_given_sigma'], 2)} (p = "
+                     f"{fmt(sg['p_graph_ood_given_sigma'], 2)}): "
                      f"""{_verdict(None if not math.isfinite(_f(sg['p_graph_ood_given_sigma']))
                                    else _f(sg['p_graph_ood_given_sigma']) > 0.05)} """
                      "that no graph→error link survives conditioning"
@@ -1223,8 +1222,8 @@ def _section_structure(ctx, s: dict) -> str:
                         if sg.get("graph_determined_by_sigma") else "") + ".")
     mp = s.get("matched_pairs", {})
     if mp:
-        body = [[NAMES.get(a, a), _fmt(v["median_ratio"], 3), f"{_fmt(v['ci_low'], 3)}–{_fmt(v['ci_high'], 3)}",
-                 _fmt(v["wilcoxon_p"], 2), v["n"]] for a, v in mp.items()]
+        body = [[NAMES.get(a, a), fmt(v["median_ratio"], 3), f"{fmt(v['ci_low'], 3)}–{fmt(v['ci_high'], 3)}",
+                 fmt(v["wilcoxon_p"], 2), v["n"]] for a, v in mp.items()]
         lines += ["", "Matched pairs, adversarial set: error of each graph model over AWM on the same dataset and "
                       "seed.", "",
                   _md_table(["model", "median ratio", "95% CI", "Wilcoxon p", "pairs"], body), ""]
@@ -1236,7 +1235,7 @@ def _section_structure(ctx, s: dict) -> str:
         plain = [a for a in ("icwm", "focus", "bcwm") if a in mp]
         if plain:
             lines.append("- Paper: receiving a graph gives no significant improvement to ICWM, FOCUS or BC-WM. Ours: "
-                         + ", ".join(f"{NAMES[a]} {_fmt(mp[a]['median_ratio'], 3)} (p = {_fmt(mp[a]['wilcoxon_p'], 2)})"
+                         + ", ".join(f"{NAMES[a]} {fmt(mp[a]['median_ratio'], 3)} (p = {fmt(mp[a]['wilcoxon_p'], 2)})"
                                      for a in plain)
                          + f": {_verdict(not any(a in sig_better for a in plain))}.")
         if "ricwm" in mp:
@@ -1244,14 +1243,14 @@ def _section_structure(ctx, s: dict) -> str:
             worse = r["wilcoxon_p"] < 0.05 and r["median_ratio"] > 1
             better = r["wilcoxon_p"] < 0.05 and r["median_ratio"] < 1
             lines.append(f"- Paper: the graph makes R-ICWM measurably worse than AWM. Ours: R-ICWM / AWM = "
-                         f"{_fmt(r['median_ratio'], 3)} (p = {_fmt(r['wilcoxon_p'], 2)}): "
+                         f"{fmt(r['median_ratio'], 3)} (p = {fmt(r['wilcoxon_p'], 2)}): "
                          f"{_verdict(True if worse else (False if better else None))}"
                          + (" (R-ICWM is a different architecture, so this ratio also carries the recurrence, not "
                             "only the graph)" if better else "") + ".")
     sr = s.get("shift_icwm_over_awm", [])
     if sr:
-        body = [[r["shift"], r["obs"], _fmt(r["median_ratio"], 3), f"{_fmt(r['ci_low'], 3)}–{_fmt(r['ci_high'], 3)}",
-                 _fmt(r["wilcoxon_p"], 2), _fmt(r["share_icwm_better"], 2), r["n"]] for r in sr]
+        body = [[r["shift"], r["obs"], fmt(r["median_ratio"], 3), f"{fmt(r['ci_low'], 3)}–{fmt(r['ci_high'], 3)}",
+                 fmt(r["wilcoxon_p"], 2), fmt(r["share_icwm_better"], 2), r["n"]] for r in sr]
         lines += ["", "Cell-paired ICWM / AWM error on the shifted layouts (all cells of both datasets, pooled over "
                       "σ).", "",
                   _md_table(["shift", "obs", "median ICWM/AWM", "95% CI", "Wilcoxon p", "share ICWM better", "cells"],
@@ -1260,7 +1259,7 @@ def _section_structure(ctx, s: dict) -> str:
         if ctx.env == "give_way" and easy:
             v = easy[0]["median_ratio"]
             lines.append("- Paper: on Easy Give-Way the mask stays within 4% of AWM (ICWM/AWM = 0.96 pooled, noisy "
-                         f"obs), a no-effect control. Ours: {_fmt(v, 3)}: {_verdict(_in(v, 0.85, 1.15))}.")
+                         f"obs), a no-effect control. Ours: {fmt(v, 3)}: {_verdict(_in(v, 0.85, 1.15))}.")
         if ctx.env != "two_door":
             lines.append("- The stretched two_door partial-observation exception (ICWM/AWM = 0.53, p = 2.8e-15) is a "
                          "two_door result; this env has no stretched layout.")
@@ -1279,18 +1278,18 @@ def _section_uncertainty(ctx, s: dict) -> str:
     header = ["model", "fits", "ID width (IQR)", "OOD width (IQR)", "median inflation", "share > 1.5x (IQR)"]
     share = {r["model"]: r for r in s["share"]}
     body = [[NAMES.get(w["model"], w["model"]), w["n_fits"],
-             f"{_fmt(w['width_id'])} ({_fmt(w['width_id_q25'])}–{_fmt(w['width_id_q75'])})",
-             f"{_fmt(w['width_ood'])} ({_fmt(w['width_ood_q25'])}–{_fmt(w['width_ood_q75'])})",
-             _fmt(w["median_inflation"], 3),
-             f"{_fmt(share[w['model']]['median_share'], 2)} "
-             f"({_fmt(share[w['model']]['q25'], 2)}–{_fmt(share[w['model']]['q75'], 2)})"]
+             f"{fmt(w['width_id'])} ({fmt(w['width_id_q25'])}–{fmt(w['width_id_q75'])})",
+             f"{fmt(w['width_ood'])} ({fmt(w['width_ood_q25'])}–{fmt(w['width_ood_q75'])})",
+             fmt(w["median_inflation"], 3),
+             f"{fmt(share[w['model']]['median_share'], 2)} "
+             f"({fmt(share[w['model']]['q25'], 2)}–{fmt(share[w['model']]['q75'], 2)})"]
             for w in s["widths"]]
     lines += [_md_table(header, body), ""]
     t = {(r["model"], r["sigma"]): r for r in s["trend"]}
     icwm = [t[k] for k in sorted(t) if k[0] == "icwm"]
     if icwm:
         lines.append("- Paper: ICWM's inflation falls with σ, 3.1x (0.01) → 2.0x (0.5) → 1.0x (0.99). Ours: "
-                     + ", ".join(f"{_fmt(r['median'], 3)}x (σ={r['sigma']:g})" for r in icwm)
+                     + ", ".join(f"{fmt(r['median'], 3)}x (σ={r['sigma']:g})" for r in icwm)
                      + f""": {_verdict((icwm[0]['median'] > 1.5 and icwm[0]['median'] > icwm[-1]['median'])
                                        if len(icwm) > 1 else None)}"""
                      + (" (no inflation at the lowest σ: the OOD clouds are not wider than the ID ones)"
@@ -1302,15 +1301,15 @@ def _section_uncertainty(ctx, s: dict) -> str:
                   "inflation; agree needs p < 0.05 and a share ≤ 20%, so clouds that do not widen fail it.", "",
                   _md_table(["model", "fits (n)", "median inflation", "p (inflates)", "p (narrows)",
                              "share > 1.5x", "C6"],
-                            [[NAMES.get(c["model"], c["model"]), c["n_fits"], _fmt(c["median_inflation"], 3),
-                              _fmt(c["p_inflates"]), _fmt(c["p_narrows"]), _fmt(c["median_share"], 2),
+                            [[NAMES.get(c["model"], c["model"]), c["n_fits"], fmt(c["median_inflation"], 3),
+                              fmt(c["p_inflates"]), fmt(c["p_narrows"]), fmt(c["median_share"], 2),
                               f"**{c['verdict']}**"] for c in s["c6"]]), ""]
     wt = {w["model"]: w for w in s["widths"]}
     if "cvae" in wt:
         c = wt["cvae"]
         lines.append("- Paper: C-VAE saturated, width ≈ 0.9 in and out (median inflation 0.98); regressors 0.04–0.05 "
-                     f"ID, 0.10–0.11 OOD. Ours: C-VAE {_fmt(c['width_id'])} / {_fmt(c['width_ood'])} (inflation "
-                     f"{_fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the "
+                     f"ID, 0.10–0.11 OOD. Ours: C-VAE {fmt(c['width_id'])} / {fmt(c['width_ood'])} (inflation "
+                     f"{fmt(c['median_inflation'], 3)}): {_verdict(_in(c['median_inflation'], 0.8, 1.2))} on the "
                      f"ratio, {_verdict(_f(c['width_id']) > 0.5)} on saturation (width ≈ 0.9).")
     po = s.get("share_per_obs", {})
     to = s.get("trend_per_obs", {})
@@ -1320,8 +1319,8 @@ def _section_uncertainty(ctx, s: dict) -> str:
                for o, v in to.items()}
         if "full" in med and "noisy" in med:
             lines.append("- Paper: give_way full-observation fits inflate 4–7x while noisy ones stay at 1. Ours "
-                         f"(median over regressors and σ): full {_fmt(med['full'], 3)}x, noisy "
-                         f"{_fmt(med['noisy'], 3)}x: {_verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
+                         f"(median over regressors and σ): full {fmt(med['full'], 3)}x, noisy "
+                         f"{fmt(med['noisy'], 3)}x: {_verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
     _ = po
     captions = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); "
                                    "(b) inflation against training σ, median and IQR; (c) per-dimension inflation "
@@ -1435,8 +1434,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             traceback.print_exc()
             failed += 1
-    atomic_write_text(out_dir / "analyses.md", f"# {args.env}: out-of-distribution analyses (profile "
-                                               f"`{args.profile}`, cells finished so far)\n\n" + report_sections(ctx))
+    atomic_write_text(out_dir / "analyses.md", uniform_tables(f"# {args.env}: out-of-distribution analyses (profile "
+                                                              f"`{args.profile}`, cells finished so far)\n\n"
+                                                              + report_sections(ctx)))
     print(f"[analyses] wrote {out_dir / 'analyses.md'}")
     return 1 if failed else 0
 

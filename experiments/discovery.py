@@ -1,9 +1,10 @@
 """The σ study (claim C3): does causal-graph error fall as the interventional strength σ grows?
 
-``python -m experiments.discovery --env E [--profile smoke|paper] [--seeds 5]`` collects D_σ for
+``python -m experiments.discovery --env E [--profile smoke|paper] [--seeds N]`` collects D_σ for
 σ in {0.01, 0.25, 0.5, 0.75, 0.99} x the env's observation modes x seeds (the profile's
 cardinality), runs PC and PCMCI+ with the env's discovery settings on the discovery view, scores
-each graph against the ground truth (``typical`` edges), and writes ``results/discovery/``:
+each graph against the ground truth (``typical`` edges), and writes ``--out`` (default
+``runs/discovery``; ``--out results/discovery`` refreshes the committed study):
 
 * ``ENV-PROFILE.csv``: one row per run (metrics, seconds, transitions);
 * ``spearman-PROFILE.csv``: Spearman(σ, metric) and p-value per env x obs x algorithm x metric;
@@ -30,7 +31,7 @@ from icwm_mj.discovery.study import METRICS, STUDY_SIGMAS, sigma_study, spearman
 from icwm_mj.io import atomic_write_text
 from icwm_mj.settings import env_names
 
-OUT = Path("results/discovery")
+OUT = Path("runs/discovery")
 ENVS = tuple(sorted(env_names()))
 FIG_METRICS = (("shd", "SHD (binary)"), ("spectral_binary", "spectral (binary)"),
                ("frobenius_binary", "Frobenius (binary)"), ("l1_shd", "SHD (soft, κ=1)"),
@@ -220,9 +221,10 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", choices=ENVS, action="append", help="env (repeat for several; default all)")
     ap.add_argument("--profile", default="smoke", choices=("smoke", "paper"))
-    ap.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds 0 .. N-1 (default: smoke 2, paper 5)")
     ap.add_argument("--obs", action="append", help="observation modes (default: every mode of the env)")
-    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--out", type=Path, default=OUT,
+                    help=f"tables, figures, README.md (default {OUT}; results/discovery: the committed study)")
     ap.add_argument("--report", action="store_true", help="only regenerate the report from the CSVs")
     ap.add_argument("--from-runs", action="store_true",
                     help="write each env's table from the runs finished so far (no new runs), then report")
@@ -246,7 +248,8 @@ def main(argv: list[str] | None = None) -> None:
         for env in envs:
             runs = Path("data/discovery") / env / args.profile / "runs"
             rows = sigma_study(env, args.profile, out=runs, obs_modes=args.obs, sigmas=STUDY_SIGMAS,
-                               seeds=tuple(range(args.seeds)), progress=not args.no_progress)
+                               seeds=tuple(range(args.seeds or (5 if args.profile == "paper" else 2))),
+                               progress=not args.no_progress)
             write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
             truth_figure(env, out)
     for t in out.glob("*-*.csv"):

@@ -45,6 +45,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
     ap.add_argument("--out", default="runs", help="cell store and outputs (storage every worker sees)")
     ap.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
+    ap.add_argument("--where", nargs="+", default=None, metavar="TERM",
+                    help="print the folder of each cell matching every TERM (COLUMN=VALUE of OUT/ENV/PROFILE/"
+                         "index.csv, e.g. stage=dataset kind=train sigma=0.5 replicate=0, or a label "
+                         "substring); run nothing")
+    ap.add_argument("--ls", action="store_true",
+                    help="print the run index (the cells matching --where, if given) as a table; run nothing")
     ap.add_argument("--report-only", action="store_true",
                     help="write the table, figures and report from the cells done so far; run nothing "
                          "(safe while another invocation is still running)")
@@ -55,7 +61,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
     ap.add_argument("--rates-from", nargs="*", default=[],
-                    help="other cell stores whose measured per-cell costs feed the --dry-run estimate")
+                    help="cell stores (OUT) or sweep outputs with a rates.json (e.g. results/give_way) whose "
+                         "measured per-cell costs feed the estimate")
     ap.add_argument("--refresh-experts", action="store_true",
                     help="re-resolve each setting's default expert instead of the ones pinned in OUT/ENV/PROFILE/"
                          "experts.json at the first run (a new expert means new datasets and everything after)")
@@ -142,12 +149,19 @@ def main(argv: list[str] | None = None) -> int:
     pins = {} if args.refresh_experts or not pins_path.exists() else json.loads(pins_path.read_text())
     experts = {tuple(k.split("|")[:1]) + (int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
     plan = build_plan(profile, experts=experts)
+    if args.where or args.ls:
+        return _lookup(args, plan, store)
     if not args.dry_run:
         from icwm_mj.io import atomic_write_text
 
         atomic_write_text(pins_path, json.dumps({f"{e}|{n}|{o}": v for (e, n, o), v in sorted(experts.items())},
                                                 indent=1))
-    rates = measured_rates([root, *map(Path, args.rates_from)])
+    try:
+        rates = measured_rates([root, *map(Path, args.rates_from)] if (root / "cells").is_dir()
+                               else list(map(Path, args.rates_from)))
+    except ValueError as err:
+        print(f"experiments.run: {err}", file=sys.stderr)
+        return 2
     text, info = describe(plan, store, rates, args.workers)
     command = "python -m experiments.run " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
@@ -160,6 +174,9 @@ def main(argv: list[str] | None = None) -> int:
         from icwm_mj.sweep.executors import RunSummary
 
         return _outputs(args, profile, root, out_dir, store, plan, RunSummary(), command, None)
+    from icwm_mj.sweep.index import write_index
+
+    write_index(plan, store, out_dir)         # before any cell runs: the paths are known now
     log_path = out_dir / "runs.jsonl"
     run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
     _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,
@@ -183,11 +200,30 @@ def main(argv: list[str] | None = None) -> int:
     return 1 if summary.failed else status
 
 
+def _lookup(args, plan, store) -> int:
+    """--where / --ls: cells by their coordinates, from the plan and the store (nothing written)."""
+    from icwm_mj.sweep import index
+
+    rows = index.rows(plan, store)
+    try:
+        hits = index.select(rows, args.where) if args.where else rows
+    except index.WhereError as err:
+        print(f"experiments.run: {err}", file=sys.stderr)
+        return 2
+    print(index.table(hits) if args.ls else "\n".join(r["path"] for r in hits))
+    return 0
+
+
 def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -> int:
     """Results table, analyses, figures and report from the finished cells."""
     from icwm_mj.sweep.results import build_rows, write_results
 
     log_path = out_dir / "runs.jsonl"
+    from icwm_mj.sweep.index import write_index
+    from icwm_mj.sweep.plan import write_rates
+
+    write_index(plan, store, out_dir)
+    write_rates(plan, store, out_dir)
     rows = build_rows(plan, store)
     ctx = None
     if args.analysis:

@@ -8,8 +8,8 @@ the matrix gate), each as a K = 3 ensemble (member k is seed k), and prints one 
 persistence and ridge baselines beside every row.
 
     python -m experiments.world_models data       # collect the datasets (runs/world_models/data)
-    python -m experiments.world_models train      # train + evaluate, writes results/world_models/
-    python -m experiments.world_models table      # print the table from the stored results
+    python -m experiments.world_models train      # train + evaluate, writes --out (runs/world_models)
+    python -m experiments.world_models table --out results/world_models   # the committed table
     python -m experiments.world_models markov     # does give_way's hidden PID state matter? (measured)
 
 Every stage reuses finished work (datasets are verified by hash; trained cells are cached as JSON).
@@ -75,7 +75,7 @@ MODELS: dict[str, dict] = {
 }
 EVAL_SETS = ("val", "adversarial", "random")
 SEEDS = 3
-RESULTS = Path("results/world_models")
+OUT = Path("runs/world_models")   # --out results/world_models: the committed results
 CELLS = Path("runs/world_models/cells")
 GT_OPEN, GT_CLOSED = 1.0, 0.005
 
@@ -316,6 +316,8 @@ def main() -> None:
     ap.add_argument("--model", action="append", choices=tuple(MODELS), help="restrict to these models")
     ap.add_argument("--epochs", type=int, default=None, help="epoch budget (default: the paper's 50)")
     ap.add_argument("--patience", type=int, default=TrainConfig().patience, help="early-stopping patience")
+    ap.add_argument("--out", type=Path, default=OUT,
+                    help=f"results-TAG.json / .md and markov.json (default {OUT}; results/world_models: committed)")
     ap.add_argument("--tag", default="", help="store as results-TAG.json (e.g. a longer budget beside the default)")
     args = ap.parse_args()
     envs = tuple(args.env) if args.env else ENVS
@@ -329,17 +331,18 @@ def main() -> None:
     train = TrainConfig(epochs=args.epochs, patience=args.patience, ensemble_size=SEEDS, seed=0,
                         progress=False, device="cpu")
     if args.stage == "markov":
-        RESULTS.mkdir(parents=True, exist_ok=True)
         res = markov_check(train)
-        atomic_write_text(RESULTS / "markov.json", json.dumps(res, indent=1))
+        atomic_write_text(args.out / "markov.json", json.dumps(res, indent=1))
         print(markov_table(res))
         return
-    out = RESULTS / (f"results-{args.tag}.json" if args.tag else "results.json")
+    out = args.out / (f"results-{args.tag}.json" if args.tag else "results.json")
     if args.stage == "train":
         collect_all(envs)
         results = train_all(envs, sigmas, models, train, args.tag)
-        RESULTS.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out, json.dumps(results, indent=1))
+    if not out.exists():
+        raise SystemExit(f"experiments.world_models: --out {args.out}: no {out.name} (run the train stage, "
+                         "or --out results/world_models for the committed one)")
     results = json.loads(out.read_text())
     text = table(results) + "\n\n" + comparisons(results) + "\n"
     atomic_write_text(out.with_suffix(".md"), text)

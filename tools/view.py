@@ -104,6 +104,7 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
     import numpy as np
     import torch
     from PIL import Image
+    from tqdm.auto import tqdm
 
     from icwm_mj.collect.datasets import CollectSpec, collect_to
     from icwm_mj.collect.probes import collect_probes
@@ -117,6 +118,7 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
     torch.set_num_threads(1)
     work = Path("out/view-gallery")
     paths = []
+    bar = tqdm(total=2 + 2 * len(sigmas) + 1 + len(sigmas), desc="gallery", unit="step")
     ds = work / "two_door_episode.arrow"
     collect_to(ds, CollectSpec("two_door", kind="biased_optimal", episodes=1, batch=1),
                load_expert("two_door", kind="scripted"), progress=False)
@@ -124,20 +126,25 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
     record_replay(source, html_out=work / "two_door_episode.html", trail=200)
     shot = record_replay(source, html_out=work / "two_door_episode_end.html", trail=200, hold_s=60.0)["html"]
     wait = source.episode(0).steps / 10.0 + 8.0               # past the last step, into the hold
+    bar.update()
     paths.append(screenshot(shot.resolve().as_uri(), out / "two_door_episode.png", wait_s=wait))
+    bar.update()
     specs = []
     for sigma in sigmas:
         data = collect_to(work / f"give_way_sigma{sigma}.arrow", CollectSpec("give_way", sigma=sigma,
                           transitions=transitions, batch=32), load_expert("give_way", kind="scripted"),
                           progress=False)
+        bar.update()
         folder = work / f"give_way_awm_sigma{sigma}"
         if not (folder / "manifest.json").exists():
             tr = data.transitions()
             AWM(ModelConfig(n_agents=2), TrainConfig(epochs=epochs, seed=0, progress=False, device="cpu")
                 ).fit(tr, tr).save(folder)
+        bar.update()
         specs.append(f"{sigma}={folder}")
     layout, probes = load_probes(collect_probes("give_way", work / "give_way_probes", progress=False))
     maps = maps_from_models(probes, load_models(specs))
+    bar.update()
     record_density(layout, maps, html_out=work / "give_way_density.html", seconds_per_frame=2.0)
     rows = []
     for k, _m in enumerate(maps):       # one still per σ (same colour scale: the other maps ride along hidden)
@@ -147,6 +154,8 @@ def gallery(out: Path, *, sigmas: Sequence[float] = (0.01, 0.5, 0.99), transitio
         img = np.asarray(Image.open(png).convert("RGB"))
         ink = np.nonzero((img < 235).any(axis=2)[:660].any(axis=1))[0]   # rows with content, above the bar
         rows.append(img[max(ink[0] - 8, 0):ink[-1] + 8])
+        bar.update()
+    bar.close()
     import io
 
     buf = io.BytesIO()

@@ -121,7 +121,8 @@ def rollout(sim: Sim, behaviour: Behaviour, *, transitions: int | None = None, e
             finished_total += ep_len[e]
             world_ep[b] = -1
             world_len[b] = 0
-            bar.update(ep_len[e] if transitions else 1)
+        if done_ids.size:     # whole episodes overshoot the target: the bar stops at its total
+            bar.update(min(finished_total if transitions else len(ep_last), started_needed) - bar.n)
         g += 1
         if _enough(ep_len, ep_last, transitions, episodes):
             break

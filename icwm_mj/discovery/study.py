@@ -359,7 +359,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
             continue
         if obs not in truths:
             experts[obs] = load_expert(env, n_agents=n_agents, obs=obs)
-            truths[obs] = ground_truth_graph(env, obs=obs, n_agents=n_agents, expert=experts[obs])
+            truths[obs] = ground_truth_graph(env, obs=obs, n_agents=n_agents, expert=experts[obs], progress=progress)
         count = prof.train_transitions(env, n, obs)
         spec = CollectSpec(env, "train", obs, n_agents, sigma, transitions=count, seed=seed, batch=prof.batch)
         if keep_data:

@@ -218,7 +218,7 @@ def _cache_path(key: dict[str, Any]) -> Path:
 def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = None, layout: Any = None,
                        n_states: int = 4096, n_worlds: int = 256, rounds: int | None = None,
                        warmup: int = 20, burnin: int = 60, delta: float = 1e-3, atol: float = 1e-9,
-                       seed: int = 0, progress: bool = False, expert: Any = None,
+                       seed: int = 0, progress: bool = True, expert: Any = None,
                        sigmas: Sequence[float] = STATE_SIGMAS,
                        sampler: Callable[[Sim, np.random.Generator], None] | None = None,
                        resolution: float | None = None, cache: bool | None = None) -> CausalGraph:

@@ -25,7 +25,7 @@ from icwm_mj.data import Transitions
 from icwm_mj.evaluation.metrics import MetricInputError, delta_variance, mse
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.errors import DatasetError, NotFittedError
-from icwm_mj.models.targets import residual_base
+from icwm_mj.models.targets import observed_targets, residual_base
 
 
 def persistence(states: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
@@ -72,13 +72,38 @@ class Ridge:
         sd = x.std(axis=0)
         self.x_std = np.where(sd > 1e-8, sd, 1.0)
         delta = train.next_states[:, phys] - residual_base(train.states)[:, phys]
-        self.y_mean = delta.mean(axis=0)
-        ysd = delta.std(axis=0)
-        self.y_std = np.where(ysd > 1e-12, ysd, 1.0)
         z = (x - self.x_mean) / self.x_std
-        y = (delta - self.y_mean) / self.y_std
-        gram = z.T @ z + self.alpha * len(z) * np.eye(z.shape[1])
-        self.coef_ = np.linalg.lstsq(gram, z.T @ y, rcond=None)[0]       # centred: no intercept needed
+        seen = observed_targets(train, phys)
+        if seen is None:
+            self.y_mean = delta.mean(axis=0)
+            ysd = delta.std(axis=0)
+            self.y_std = np.where(ysd > 1e-12, ysd, 1.0)
+            y = (delta - self.y_mean) / self.y_std
+            gram = z.T @ z + self.alpha * len(z) * np.eye(z.shape[1])
+            self.coef_ = np.linalg.lstsq(gram, z.T @ y, rcond=None)[0]       # centred: no intercept needed
+            return self
+        # MISSING at t or t + 1 (an agent out of view): each output is fitted on the rows where it is
+        # observed, as the world models' loss and the metrics treat it; columns that share a pattern
+        # share one solve
+        self.y_mean, self.y_std = np.zeros(len(phys)), np.ones(len(phys))
+        self.coef_ = np.zeros((z.shape[1], len(phys)))
+        patterns: dict[bytes, list[int]] = {}
+        for j in range(len(phys)):
+            patterns.setdefault(np.packbits(seen[:, j]).tobytes(), []).append(j)
+        for cols in patterns.values():
+            rows = seen[:, cols[0]]
+            d = delta[rows][:, cols]
+            if not len(d):
+                continue
+            self.y_mean[cols] = d.mean(axis=0)
+            ysd = d.std(axis=0)
+            self.y_std[cols] = np.where(ysd > 1e-12, ysd, 1.0)
+            zr = z[rows] - z[rows].mean(axis=0)      # centred on these rows: no intercept needed
+            gram = zr.T @ zr + self.alpha * len(zr) * np.eye(z.shape[1])
+            coef = np.linalg.lstsq(gram, zr.T @ ((d - self.y_mean[cols]) / self.y_std[cols]), rcond=None)[0]
+            self.coef_[:, cols] = coef
+            # predictions use z - 0 (the full-data mean): move the row-mean shift into y_mean
+            self.y_mean[cols] -= (z[rows].mean(axis=0) @ coef) * self.y_std[cols]
         return self
 
     def predict(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:

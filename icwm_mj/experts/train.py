@@ -32,8 +32,9 @@ Bernoulli log-loss, and the scale from the remaining spread).
 starts from a value function of the cloned policy. Frames spent in BC count in ``frames``
 (and separately in ``bc_frames``).
 
-Files in ``--out`` (default ``assets/experts/<tag>``): ``config.json`` (the resolved run config,
-written before training starts), ``policy.pt``, ``manifest.json``,
+Files in ``--out`` (default ``runs/experts/<tag>``, so a run never overwrites the shipped
+checkpoint; ``--out assets/experts/<tag>`` trains or resumes the one :func:`load_expert` uses):
+``config.json`` (the resolved run config, written before training starts), ``policy.pt``, ``manifest.json``,
 ``train_state.pt`` (actor, critic, optimiser, counters, log; resuming continues from it up to
 ``--frames`` in total), ``log.csv``, ``reward.png``. All are written atomically.
 
@@ -79,6 +80,7 @@ from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write
 from icwm_mj.settings import MappoConfig, check_args, settings_for
 from icwm_mj.viz.training import plot_training
 
+RUNS = Path("runs/experts")   # the default --out root: assets/experts holds the shipped checkpoints
 SELECT_SEED = 10_000       # seeds of the periodic selection evaluations
 FINAL_SEED = 1_000_000     # seeds of the held-out 100-episode evaluation in the manifest
 FINAL_EPISODES = 100
@@ -336,7 +338,7 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     record = check_args(env)
     cfg = cfg or record.mappo
     tag = checkpoint_tag(env, n_agents, obs)
-    out = Path(out) if out is not None else checkpoint_dir(env, n_agents, obs)
+    out = Path(out) if out is not None else checkpoint_dir(env, n_agents, obs, root=RUNS)
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / "train_state.pt"
     resume = torch.load(state_path, map_location="cpu", weights_only=False) if state_path.exists() else None
@@ -373,10 +375,15 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
         best = tuple(resume["best"]) if resume["best"] is not None else None
         best_at = resume.get("best_at", {})
     t0 = time.time() - elapsed
+    t_start, frames_start = time.time(), done_frames
 
     def log(msg: str) -> None:
+        """A progress line: elapsed, frames done of ``frames`` (%), and the ETA at this session's rate."""
         if progress:
-            print(f"[{tag} {time.time() - t0:7.1f}s] {msg}", flush=True)
+            rate = (done_frames - frames_start) / max(time.time() - t_start, 1e-9)
+            eta = f"ETA {(frames - done_frames) / rate / 60:.1f} min" if rate > 0 else "ETA ?"
+            print(f"[{tag} {time.time() - t0:7.1f}s {done_frames}/{frames} frames "
+                  f"{100 * done_frames / max(frames, 1):.0f}%, {eta}] {msg}", flush=True)
 
     def save_state() -> None:
         blob = {"config": asdict(cfg), "env": [env, n_agents, obs], "iteration": iteration, "frames": done_frames,
@@ -474,7 +481,7 @@ class TrainArgs:
     frames: int = 2_000_000
     """training frames in total (a resumed run continues up to this many)"""
     out: Path | None = None
-    """run folder (None: assets/experts/<tag>)"""
+    """run folder (None: runs/experts/<tag>; assets/experts/<tag> is the shipped expert)"""
     seed: int = 0
     """base seed"""
     final_episodes: int = FINAL_EPISODES

@@ -37,7 +37,7 @@ from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
 from icwm_mj.models.gates import GATE_KINDS, align_mask, prepare_mask
-from icwm_mj.models.targets import residual_base
+from icwm_mj.models.targets import observed_targets, residual_base
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 
 SCHEMA_VERSION = 2
@@ -150,17 +150,26 @@ class WorldModel:
         """K member networks from ``d_s + d_a`` inputs to ``d_out`` (the physical outputs)."""
         raise NotImplementedError
 
-    def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Per-member training loss ``(K,)`` for member batches x ``(K, B, ...)``, y ``(K, B, d_out)``."""
+    def _loss(self, x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
+        """Per-member training loss ``(K,)`` for member batches x ``(K, B, ...)``, y ``(K, B, d_out)``;
+        ``w`` (same shape as y, 0/1) drops the target entries that are MISSING (see :meth:`_sq`)."""
         raise NotImplementedError
+
+    @staticmethod
+    def _sq(pred: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
+        """Squared errors, zeroed where ``w`` is 0: a variable MISSING at t or t + 1 (an agent out of
+        view) has no physical target, and learning the -99 jump would teach the observation mask,
+        not the physics. ``w`` is None when the data has no MISSING output (the plain loss)."""
+        sq = (pred - y) ** 2
+        return sq if w is None else sq * w
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         """Deterministic standardized prediction ``(K, B, d_out)`` for ``x (K, B, ...)``."""
         raise NotImplementedError
 
-    def _val_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def _val_loss(self, x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
         """Per-member validation loss ``(K,)`` (summed over batch rows) for ``x (K, B, ...)``."""
-        return ((self._forward(x) - y) ** 2).mean(dim=2).sum(dim=1)
+        return self._sq(self._forward(x), y, w).mean(dim=2).sum(dim=1)
 
     # ---- inputs ---------------------------------------------------------------------------------
     @property
@@ -268,13 +277,19 @@ class WorldModel:
         raw_x = self._raw_inputs(train.states, train.actions, self.history_for(train))
         flat = raw_x if raw_x.ndim == 2 else raw_x[:, -1]
         y_raw = self._targets(train.states, train.next_states)
-        y_std = y_raw.std(axis=0)
+        w_tr, w_va = observed_targets(train, self.outputs), observed_targets(val, self.outputs)
+        if w_tr is not None:        # target statistics over the observed entries only
+            y_raw = np.where(w_tr, y_raw, np.nan)
+            y_mean, y_std = np.nan_to_num(np.nanmean(y_raw, axis=0)), np.nan_to_num(np.nanstd(y_raw, axis=0))
+            y_raw = np.where(w_tr, y_raw, y_mean)
+        else:
+            y_mean, y_std = y_raw.mean(axis=0), y_raw.std(axis=0)
         x_std = flat.std(axis=0)
         s_std = train.next_states.std(axis=0)
         self._stats = {
             "x_mean": torch.tensor(flat.mean(axis=0), dtype=torch.float32),
             "x_std": torch.tensor(np.where(x_std > 1e-8, x_std, 1.0), dtype=torch.float32),
-            "y_mean": torch.tensor(y_raw.mean(axis=0), dtype=torch.float32),
+            "y_mean": torch.tensor(y_mean, dtype=torch.float32),
             "y_std": torch.tensor(np.where(y_std > 1e-12, y_std, 1.0), dtype=torch.float32),
             "s_std": torch.tensor(np.where(s_std > 1e-8, s_std, 1.0), dtype=torch.float32),
         }
@@ -287,17 +302,22 @@ class WorldModel:
         x_tr = self._standardize_x(raw_x)
         y_tr = self._standardize_y(y_raw)
         x_va = self._standardize_x(self._raw_inputs(val.states, val.actions, self.history_for(val)))
-        y_va = self._standardize_y(self._targets(val.states, val.next_states))
+        y_va = self._targets(val.states, val.next_states)
+        y_va = self._standardize_y(y_va if w_va is None else np.where(w_va, y_va, self._stats["y_mean"].cpu().numpy()))
         k = self.n_members
+        wt = None if w_tr is None else torch.as_tensor(w_tr, dtype=torch.float32, device=self.device)
+        wv = None if w_va is None else torch.as_tensor(w_va, dtype=torch.float32, device=self.device)
 
         def batch_loss(rows: torch.Tensor) -> torch.Tensor:
-            return self._loss(x_tr[rows], y_tr[rows])
+            return self._loss(x_tr[rows], y_tr[rows], None if wt is None else wt[rows])
 
         def val_score() -> torch.Tensor:
             total = torch.zeros(k, device=self.device)
             for i in range(0, x_va.shape[0], _PREDICT_CHUNK):
                 xb, yb = x_va[i:i + _PREDICT_CHUNK], y_va[i:i + _PREDICT_CHUNK]
-                total += self._val_loss(xb.unsqueeze(0).expand(k, *xb.shape), yb.unsqueeze(0).expand(k, *yb.shape))
+                wb = None if wv is None else wv[i:i + _PREDICT_CHUNK].unsqueeze(0).expand(k, *yb.shape)
+                total += self._val_loss(xb.unsqueeze(0).expand(k, *xb.shape), yb.unsqueeze(0).expand(k, *yb.shape),
+                                        wb)
             return total / x_va.shape[0]
 
         epochs = cfg.epochs or self.default_epochs

@@ -69,13 +69,13 @@ class CVAE(WorldModel):
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.core(x, None)[0]
 
-    def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def _loss(self, x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
         pred, kl = self.core(x, self._noise)
-        return (((pred - y) ** 2).sum(dim=-1) + self.config.kl_weight * kl).mean(dim=1)
+        return (self._sq(pred, y, w).sum(dim=-1) + self.config.kl_weight * kl).mean(dim=1)
 
-    def _val_loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def _val_loss(self, x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
         pred, kl = self.core(x, None)
-        return (((pred - y) ** 2).sum(dim=-1) + self.config.kl_weight * kl).sum(dim=1)
+        return (self._sq(pred, y, w).sum(dim=-1) + self.config.kl_weight * kl).sum(dim=1)
 
     def sample(self, states: np.ndarray, actions: np.ndarray,
                history: tuple[np.ndarray, np.ndarray] | None = None, n_draws: int = 1000,

@@ -49,8 +49,8 @@ class _MLPWorldModel(WorldModel):
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.core(x)
 
-    def _loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return ((self.core(x) - y) ** 2).mean(dim=(1, 2))
+    def _loss(self, x: torch.Tensor, y: torch.Tensor, w: torch.Tensor | None = None) -> torch.Tensor:
+        return self._sq(self.core(x), y, w).mean(dim=(1, 2))
 
 
 class AWM(_MLPWorldModel):

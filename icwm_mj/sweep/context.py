@@ -65,6 +65,7 @@ class SweepContext:
     workers: int = 1
     rows: list[dict[str, Any]] = field(default_factory=list)
     report_sections: list[tuple[str, str]] = field(default_factory=list)
+    cells_seen: int = 0
 
     # ---- where things go
     @property
@@ -178,6 +179,9 @@ class SweepContext:
             return {"rows": len(rows)}
 
         res = execute_cell(cell, self.root, stage)
+        self.cells_seen += 1                       # one progress line per analysis cell
+        print(f"[analysis {name}] cell {self.cells_seen}: {res['status']} in {res.get('seconds', 0.0):.0f} s"
+              f" ({label or name})", flush=True)
         if res["status"] == "failed":
             raise RuntimeError(f"analysis cell {name} {cell.key} failed: {res.get('error')}")
         rows = json.loads((self.store.path(cell) / "rows.json").read_text())

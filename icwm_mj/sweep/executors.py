@@ -188,7 +188,10 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
     order = {c.key: i for i, c in enumerate(plan.cells)}          # plan order: depth first per dataset
     failed: set[str] = set()
     running: dict[Any, Cell] = {}
-    spent_est, spent_real = 0.0, 0.0
+    spent_est: Counter = Counter()     # per stage: estimated and real seconds of the cells done so far
+    spent_real: Counter = Counter()
+    prior = {s: 3 * sum(est[c.key] for c in todo if c.stage == s) / max(1, total[s]) for s in total}
+    shown: list[float] = []
     import sys
 
     bar = tqdm(total=len(todo), desc=f"sweep {plan.profile.env}/{plan.profile.name}", unit="cell",
@@ -196,10 +199,18 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
                mininterval=0.5 if sys.stderr.isatty() else 60.0)     # a log file gets a line a minute
 
     def postfix() -> None:
-        left = sum(est[k] for k in waiting) + sum(est[c.key] for c in running.values())
-        scale = spent_real / spent_est if spent_est > 0 else 1.0
-        parts = [f"{s} {finished[s]}/{total[s]}" for s in STAGE_ORDER if total[s]]
-        bar.set_postfix_str(" ".join(parts) + f" | ETA≈{left * scale / max(1, workers) / 60:.0f} min")
+        bar.set_postfix_str(" ".join(f"{s} {finished[s]}/{total[s]}" for s in STAGE_ORDER if total[s])
+                            + f" | ETA≈{eta() / 60:.0f} min")
+
+    def eta() -> float:
+        """Seconds left: each stage's estimates scaled by that stage's real/estimated seconds so far,
+        shrunk toward the estimate by three cells' worth (one fast cell does not swing it), and
+        smoothed across updates (an exponential average, weight 0.3 on the newest)."""
+        scale = {s: (spent_real[s] + prior[s]) / (spent_est[s] + prior[s]) if prior[s] > 0 else 1.0 for s in total}
+        left = sum(est[c.key] * scale[c.stage] for c in [*waiting.values(), *running.values()])
+        left /= max(1, workers)
+        shown.append(left if not shown else 0.7 * shown[-1] + 0.3 * left)
+        return shown[-1]
 
     try:
         while waiting or running:
@@ -233,8 +244,9 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
                     done.add(c.key)
                     if res["status"] == "done":
                         summary.ran.append(res)
-                    spent_est += est[c.key]
-                    spent_real += res.get("seconds", 0.0)
+                    if res["status"] == "done":
+                        spent_est[c.stage] += est[c.key]
+                        spent_real[c.stage] += res.get("seconds", 0.0)
                 else:
                     failed.add(c.key)
                     summary.failed.append(res)

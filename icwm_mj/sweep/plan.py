@@ -129,7 +129,8 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         data = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": n},
                                              label=f"data {env}/{obs}/n{agents}/{regime.name}/r{rep}/σ={sigma}",
                                              tags={**tags, "kind": "train"}))
-                        plan.add(Cell("baseline", {"version": 2, "_units": n}, {"train": data, **evals},
+                        bcfg = {"version": 2, "_units": n, **({"loss": "observed entries"} if obs == "partial" else {})}
+                        plan.add(Cell("baseline", bcfg, {"train": data, **evals},
                                       label=f"baselines {env}/{obs}/{regime.name}/r{rep}/σ={sigma}", tags=tags))
                         masks = {}
                         n_disc = min(n, p.discovery_max_transitions) if p.discovery_max_transitions else n
@@ -161,6 +162,8 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                             cfg = {"kind": base_kind, "model_config": dataclasses.asdict(ModelConfig(**mcfg)),
                                    "train_config": tcfg, "mask_kind": mask_kind, "val_fraction": p.val_fraction,
                                    "_units": n * epochs * p.seeds}
+                            if obs == "partial":    # hidden values: the loss skips MISSING targets
+                                cfg["loss"] = "observed entries"     # (models.targets.observed_targets)
                             model = plan.add(Cell("model", cfg, inputs,
                                                   label=f"{kind} x{p.seeds} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                                   tags=mtags))
@@ -193,23 +196,54 @@ def rate_key(cell: Cell) -> str:
 
 
 def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
-    """Seconds per unit by :func:`rate_key`, from every ``done.json`` under ``roots``."""
+    """Seconds per unit by :func:`rate_key`, from every ``done.json`` under each root's ``cells/``,
+    or from a root's ``rates.json`` (what a sweep's outputs folder keeps, e.g. ``results/give_way``).
+
+    Raises ValueError naming a root that has neither, so a mistyped ``--rates-from`` is not ignored.
+    """
     sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
     for root in roots:
-        for done in Path(root).glob("cells/*/*/done.json"):
+        root = Path(root)
+        if (root / "rates.json").is_file() and not (root / "cells").is_dir():
+            for k, v in json.loads((root / "rates.json").read_text())["rates"].items():
+                s = sums[k]
+                s[0] += float(v["seconds"])
+                s[1] += float(v["units"])
+            continue
+        if not (root / "cells").is_dir():
+            raise ValueError(f"--rates-from {root}: neither a cell store (no cells/) nor a sweep's outputs "
+                             "(no rates.json)")
+        for done in root.glob("cells/*/*/done.json"):
             try:
                 rec = json.loads(done.read_text())
                 cfg = json.loads((done.parent / "config.json").read_text())
             except (OSError, json.JSONDecodeError):
                 continue
-            units = cfg["config"].get("_units")
-            if not units:
-                continue
-            cell = Cell(cfg["stage"], cfg["config"], cfg["inputs"], tags=cfg.get("tags", {}))
-            s = sums[rate_key(cell)]
-            s[0] += float(rec.get("seconds", 0.0))
-            s[1] += float(units)
+            _add(sums, Cell(cfg["stage"], cfg["config"], cfg["inputs"], tags=cfg.get("tags", {})), rec)
     return {k: v[0] / v[1] for k, v in sums.items() if v[1] > 0}
+
+
+def _add(sums: dict[str, list[float]], cell: Cell, rec: dict) -> None:
+    units = cell.config.get("_units")
+    if units:
+        s = sums[rate_key(cell)]
+        s[0] += float(rec.get("seconds", 0.0))
+        s[1] += float(units)
+
+
+def write_rates(plan: Plan, store: CellStore, out_dir: Path) -> Path:
+    """``out_dir/rates.json``: the measured seconds and units per :func:`rate_key` of ``plan``'s
+    finished cells, so a committed results folder can feed another machine's ``--rates-from``."""
+    from icwm_mj.io import atomic_write_text
+
+    sums: dict[str, list[float]] = defaultdict(lambda: [0.0, 0.0])
+    for c in plan.cells:
+        rec = store.done_record(c)
+        if rec is not None:
+            _add(sums, c, rec)
+    body = {"rates": {k: {"seconds": round(v[0], 3), "units": v[1], "seconds_per_unit": v[0] / v[1]}
+                      for k, v in sorted(sums.items()) if v[1] > 0}}
+    return atomic_write_text(Path(out_dir) / "rates.json", json.dumps(body, indent=1))
 
 
 def estimate(cell: Cell, rates: dict[str, float]) -> float:

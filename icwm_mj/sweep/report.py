@@ -5,6 +5,7 @@ C3 / C4 / C5 tested on the results table, each with its numbers, its test and a 
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -21,12 +22,53 @@ from icwm_mj.sweep.stats import common_cause, dataset_units, paired_wilcoxon, st
 ALPHA = 0.05
 
 
-def _fmt(x: float, nd: int = 3) -> str:
-    if x is None or not np.isfinite(x):
-        return "n/a"
-    if x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e4):
-        return f"{x:.{nd - 1}e}"
-    return f"{x:.{nd}f}"
+def fmt(x: Any, nd: int = 3) -> str:
+    """``x`` to ``nd`` significant digits, positional from 1e-4 to 1e5 (0.000999, 0.00128, 38000),
+    scientific outside; "–" for None / NaN. :func:`uniform_tables` then gives each table column
+    one format."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return "–"
+    if not np.isfinite(v):
+        return "–"
+    if v != 0 and (abs(v) < 1e-4 or abs(v) >= 1e5):
+        return f"{v:.{max(1, nd - 1)}e}"
+    return np.format_float_positional(v, precision=nd, unique=True, fractional=False, trim="-")
+
+
+_NUMBER = re.compile(r"^(\*\*)?(-?\d+(\.\d+)?(e[-+]\d+)?)(\*\*)?$")
+
+
+def uniform_tables(markdown: str) -> str:
+    """Every markdown table column whose numbers mix positional and scientific notation gets
+    scientific throughout (same significant digits), so one column never shows ``9.99e-04`` beside
+    ``0.001``. Cells that are not a bare (optionally bold) number are left alone."""
+    lines = markdown.split("\n")
+    i = 0
+    while i < len(lines):
+        if not lines[i].startswith("|"):
+            i += 1
+            continue
+        j = i
+        while j < len(lines) and lines[j].startswith("|"):
+            j += 1
+        rows = [lines[k].strip().strip("|").split("|") for k in range(i, j)]
+        width = max(len(r) for r in rows)
+        for col in range(width):
+            cells = [(k, m) for k, r in enumerate(rows) if col < len(r)
+                     and (m := _NUMBER.match(r[col].strip()))]
+            sci = [m for _, m in cells if m.group(4)]
+            fixed = [m for _, m in cells if not m.group(4) and m.group(3)]
+            if sci and fixed:
+                for k, m in cells:
+                    if m.group(3) or m.group(4):
+                        v = float(m.group(2))
+                        b = m.group(1) or ""
+                        rows[k][col] = f" {b}{v:.2e}{b} "
+        lines[i:j] = ["|" + "|".join(r) + "|" for r in rows]
+        i = j
+    return "\n".join(lines)
 
 
 def _git_commit() -> str:
@@ -63,6 +105,14 @@ def stage_times(plan: Plan, store: CellStore) -> dict[str, dict[str, float]]:
 
 
 # ---------------------------------------------------------------------- claims
+PAPER = {   # the paper's stated numbers for Fig. 3 and the claims (main text Q(i)-(iii), app. structure-correlation)
+    "c3_rho": -0.75,          # Spearman(σ, graph structural error), pooled over every env
+    "c4_rho": -0.48,          # Spearman(σ, OOD error of the world model)
+    "fig3d_rho": 0.62,        # pooled within-cell Spearman(graph error, adversarial error), main text
+    "c5_before": 0.59,        # within-cell ρ(graph error, adversarial error), graph-using models
+    "c5_awm": 0.69,           # the same for AWM (the placebo: it never sees the graph)
+    "c5_after": -0.01,        # after conditioning on σ
+}
 TRUTHS = (("typical", "normalized_spectral"), ("definite", "normalized_spectral_definite"),
           ("possible", "normalized_spectral_possible"), ("stratified", "normalized_spectral_stratified"))
 """The readings of the ground truth C3 is scored against: edges acting in ≥ half of the states (typical),
@@ -86,7 +136,7 @@ def claim_c3(r: Results) -> dict[str, Any]:
     """Graph error falls with σ: per algorithm and truth reading, one point per dataset (σ > 0), the
     within-(obs, regime, agents) Spearman pooled, σ shuffled within groups."""
     lines = ["| algorithm | truth | graph error at each σ (median over replicates) | pooled ρ(σ, error) | p | "
-             "n datasets / groups | verdict |", "|---|---|---|---|---|---|---|"]
+             "n datasets / groups | verdict | paper ρ |", "|---|---|---|---|---|---|---|---|"]
     verdicts, out = {}, {}
     for alg in r.where(row_kind="discovery").unique("mask"):
         for truth, metric in TRUTHS:
@@ -100,9 +150,9 @@ def claim_c3(r: Results) -> dict[str, Any]:
                 verdicts[alg] = v
             out[(alg, truth)] = {"rho": res.rho, "p": res.p, "n": res.n}
             sig = sorted(set(d["sigma"]))
-            vals = ", ".join(f"{x:g}: {_fmt(np.median(d.where(sigma=x)['value']))}" for x in sig)
-            lines.append(f"| {alg} | {truth} | {vals} | {_fmt(res.rho, 2)} | {_fmt(res.p)} | {res.n} / {res.groups} | "
-                         f"{v} |")
+            vals = ", ".join(f"{x:g}: {fmt(np.median(d.where(sigma=x)['value']))}" for x in sig)
+            lines.append(f"| {alg} | {truth} | {vals} | {fmt(res.rho, 2)} | {fmt(res.p)} | {res.n} / {res.groups} | "
+                         f"{v} | {PAPER['c3_rho']} (all envs) |")
     if not verdicts:
         return {"verdict": "inconclusive", "text": "no discovery rows at σ > 0."}
     v = _combine(list(verdicts.values()))
@@ -146,20 +196,20 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
         hi = np.median([u["value"] for u in g if u["sigma"] == sig[-1]])
         one = stratified_spearman([u["sigma"] for u in g], [u["value"] for u in g], [0] * len(g))
         lin = float(np.nanmedian([u["linear_ratio"] for u in g]))
-        lines.append(f"| {obs} | {regime} | {model} | {_fmt(lo)} | {_fmt(hi)} | {_fmt(ratio)} | {_fmt(lin)} | "
-                     f"{_fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
+        lines.append(f"| {obs} | {regime} | {model} | {fmt(lo)} | {fmt(hi)} | {fmt(ratio)} | {fmt(lin)} | "
+                     f"{fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
         (reach_units if ok else out_of_reach).extend(g if ok else [(obs, regime, model, ratio)])
     n_groups = len(_groups(units, "obs", "regime", "agents", "model"))
     if reach_units:
         res = stratified_spearman([u["sigma"] for u in reach_units], [u["value"] for u in reach_units],
                                   [(u["obs"], u["regime"], u["agents"], u["model"]) for u in reach_units])
         v1 = verdict(res.rho, res.p, -1)
-        stat = (f"pooled ρ = {_fmt(res.rho, 2)}, permutation p = {_fmt(res.p)}, n = {res.n} datasets × models in "
+        stat = (f"pooled ρ = {fmt(res.rho, 2)}, permutation p = {fmt(res.p)}, n = {res.n} datasets × models in "
                 f"{res.groups} groups")
     else:
         v1, stat = "out of reach", "no group beats persistence"
     worst = max((x[3] for x in out_of_reach), default=float("nan"))
-    lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {_fmt(worst, 3)}×), so their σ trend is not read"
+    lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {fmt(worst, 3)}×), so their σ trend is not read"
             if out_of_reach else "")
     part1 = (f"**(a) {eval_set} error falls with σ.** Unit: one (training dataset, model), its ensemble members "
              f"averaged. Baselines first: a (obs, regime, model) group enters the test only if its median MSE is "
@@ -178,7 +228,7 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
         pairs = [(by[(d, m)]["value"], by[(d, "awm")]["value"]) for d, mm in by if mm == m and (d, "awm") in by]
         t = paired_wilcoxon([a for a, _ in pairs], [b for _, b in pairs])
         tests[m] = t
-        rows_b.append(f"| {m} | {_fmt(t.ratio, 3)} | {_fmt(t.p)} | {t.n} |" + (" identical in every pair |"
+        rows_b.append(f"| {m} | {fmt(t.ratio, 3)} | {fmt(t.p)} | {t.n} |" + (" identical in every pair |"
                                                                                    if t.identical else " |"))
     for (obs, regime), g in _groups(h, "obs", "regime").items():
         med = {m: float(np.median([u["value"] for u in g if u["model"] == m])) for m in sweep_models
@@ -189,7 +239,7 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
         best = min(med, key=med.get)
         wins += best in MASKED
         best_lines.append(f"{obs}/{regime}: best {best} (" + ", ".join(
-            f"{m} {_fmt(v)}" for m, v in sorted(med.items(), key=lambda kv: kv[1])) + ")")
+            f"{m} {fmt(v)}" for m, v in sorted(med.items(), key=lambda kv: kv[1])) + ")")
     t_icwm = tests.get("icwm")
     if not ok_top:
         v2 = "out of reach"
@@ -201,7 +251,7 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
     else:
         v2 = "inconclusive"
     part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** At this σ the models' median MSE is "
-             f"{_fmt(ratio_top, 3)}× persistence's ({'in reach' if ok_top else 'out of reach: not read'}). A masked "
+             f"{fmt(ratio_top, 3)}× persistence's ({'in reach' if ok_top else 'out of reach: not read'}). A masked "
              f"model has the lowest median {eval_set} Δ_variance in {wins} of {n_groups_b} (obs, regime) groups: "
              + "; ".join(best_lines) + ". Each masked model against AWM trained on the same dataset (unit: dataset, "
              "members averaged; two-sided Wilcoxon signed-rank on log ratios):\n\n"
@@ -226,8 +276,8 @@ def claim_c5(r: Results, eval_set: str = "adversarial") -> dict[str, Any]:
         before, after = row["before"], row["after"]
         ok, ratio = _reach(row["units"])
         table[row["model"]] = {"before": before, "after": after, "reach": ok, "ratio": ratio}
-        lines.append(f"| {row['model']} | {_fmt(before.rho, 2)} | {_fmt(before.p)} | {before.n} | "
-                     f"{_fmt(after.rho, 2)} | {_fmt(after.p)} | {after.n} / {after.groups} | {_fmt(ratio, 3)} | "
+        lines.append(f"| {row['model']} | {fmt(before.rho, 2)} | {fmt(before.p)} | {before.n} | "
+                     f"{fmt(after.rho, 2)} | {fmt(after.p)} | {after.n} / {after.groups} | {fmt(ratio, 3)} | "
                      f"{'yes' if ok else 'no'} |")
     allrow, awm = table["all"], table.get("awm")
     before, after = allrow["before"], allrow["after"]
@@ -302,8 +352,8 @@ def baseline_section(r: Results) -> str:
                  "| obs | regime | σ | model | MSE / persistence (median) | linear / persistence | n datasets |",
                  "|---|---|---|---|---|---|---|"]
         for (obs, regime, sigma, model), g in _groups(units, "obs", "regime", "sigma", "model").items():
-            lines.append(f"| {obs} | {regime} | {sigma:g} | {model} | {_fmt(np.nanmedian([u['ratio'] for u in g]))} | "
-                         f"{_fmt(np.nanmedian([u['linear_ratio'] for u in g]))} | {len(g)} |")
+            lines.append(f"| {obs} | {regime} | {sigma:g} | {model} | {fmt(np.nanmedian([u['ratio'] for u in g]))} | "
+                         f"{fmt(np.nanmedian([u['linear_ratio'] for u in g]))} | {len(g)} |")
         out.append("\n".join(lines))
     return "\n\n".join(out) if out else "No model rows yet."
 
@@ -319,7 +369,7 @@ def coverage_section(r: Results) -> str:
              "training data do not reach is where a world model extrapolates.", "",
              "| obs | regime | σ | " + " | ".join(sets) + " |", "|---|---|---|" + "---|" * len(sets)]
     for (obs, regime, sigma), g in c.groups("obs", "regime", "sigma"):
-        vals = [_fmt(np.median(g.where(eval_set=es)["value"])) if len(g.where(eval_set=es)) else "–" for es in sets]
+        vals = [fmt(np.median(g.where(eval_set=es)["value"])) if len(g.where(eval_set=es)) else "–" for es in sets]
         lines.append(f"| {obs} | {regime} | {sigma:g} | " + " | ".join(vals) + " |")
     return "\n".join(lines)
 
@@ -407,4 +457,4 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
         for fp in paths:
             out.append(f"![{name}](figures/{Path(fp).name})")
     out += ["", "Every number and figure here is read from `results.parquet` (also `results.csv`).", ""]
-    return atomic_write_text(path, "\n".join(out))
+    return atomic_write_text(path, uniform_tables("\n".join(out)))

@@ -124,15 +124,22 @@ def draw_pins(ax: plt.Axes, pins: Sequence[np.ndarray], radius: float) -> None:
                                edgecolor=PIN_COLOR, linewidth=1.6, zorder=7))
 
 
-def error_density_figure(path: str | os.PathLike, layout: Layout, panels: Mapping[tuple[str, str], Mapping],
-                         resolution: float, rows: Sequence[str], cols: Sequence[str], title: str = "",
-                         lidar_range: float | None = None) -> Path:
-    """Error maps: ``panels[(row, col)]`` holds ``centres (m, 2)``, ``values (m,)``, ``flagged (m,)``,
-    ``zone (m,)`` and ``pins`` (the pinned positions of the averaged datasets)."""
+def density_scale(panels: Mapping[tuple[str, str], Mapping]) -> tuple[float, float]:
+    """The log colour range of error maps (1% quantile to max of every panel's positive values), so
+    pages drawn from subsets of ``panels`` share one scale."""
     vals = np.concatenate([np.asarray(p["values"], float) for p in panels.values()]) if panels else np.ones(1)
     vals = vals[np.isfinite(vals) & (vals > 0)]
-    lo, hi = (np.quantile(vals, 0.01), vals.max()) if vals.size else (1e-3, 1.0)
-    norm = LogNorm(vmin=max(lo, hi * 1e-6), vmax=max(hi, lo * 10))
+    lo, hi = (float(np.quantile(vals, 0.01)), float(vals.max())) if vals.size else (1e-3, 1.0)
+    return max(lo, hi * 1e-6), max(hi, lo * 10)
+
+
+def error_density_figure(path: str | os.PathLike, layout: Layout, panels: Mapping[tuple[str, str], Mapping],
+                         resolution: float, rows: Sequence[str], cols: Sequence[str], title: str = "",
+                         lidar_range: float | None = None, scale: tuple[float, float] | None = None) -> Path:
+    """Error maps: ``panels[(row, col)]`` holds ``centres (m, 2)``, ``values (m,)``, ``flagged (m,)``,
+    ``zone (m,)`` and ``pins`` (the pinned positions of the averaged datasets). ``scale``: the colour
+    range (default :func:`density_scale` of ``panels``)."""
+    norm = LogNorm(*(scale or density_scale(panels)))
     w, h = _panel_size(layout)
     fig, axes = plt.subplots(len(rows), len(cols), figsize=(w * len(cols) + 1.0, h * len(rows) + 0.6), squeeze=False)
     sm = None
@@ -398,5 +405,5 @@ def cloud_scene_figure(path: str | os.PathLike, layouts: Mapping[str, Layout], s
 
 
 __all__ = ["ablation_figure", "cloud_scene_figure", "delta_figure", "draw_cells", "draw_pins", "draw_zone",
-           "error_density_figure", "regions_figure", "structure_figure", "uncertainty_figure",
+           "density_scale", "error_density_figure", "regions_figure", "structure_figure", "uncertainty_figure",
            "velocity_split_figure"]

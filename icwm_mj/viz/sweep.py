@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from icwm_mj.sweep.report import PAPER  # noqa: E402
 from icwm_mj.sweep.results import Results  # noqa: E402
 from icwm_mj.sweep.stats import common_cause  # noqa: E402
 
@@ -41,6 +42,12 @@ METRIC_LABEL = {"mse": "raw MSE", "rel_sigma05": "relative to σ=0.5 (RSE)", "de
                 "persistence_ratio": "MSE / persistence MSE"}
 REGIME_STYLE = {"normal": "-", "high": "--"}
 AGENT_MARKER = {2: "o", 3: "s", 4: "^"}
+
+
+def _paper_note(ax, text: str) -> None:
+    """The paper's stated value for this panel, in a corner box (it states numbers, not curves)."""
+    ax.text(0.02, 0.02, f"paper: {text}", transform=ax.transAxes, fontsize=6.5, va="bottom", ha="left",
+            bbox={"boxstyle": "round", "fc": "#fff8dc", "ec": "#c8b560", "lw": 0.6})
 
 
 def _save(fig, folder: Path, name: str) -> Path:
@@ -88,6 +95,7 @@ def fig3_graph_error(r: Results, folder: Path, metric: str = "normalized_spectra
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("graph error (normalized spectral)")
     axes[0][-1].legend(fontsize=7)
+    _paper_note(axes[0][0], f"falls with σ in every env; ρ(σ, graph error) = {PAPER['c3_rho']}")
     fig.suptitle("Fig. 3A: graph error vs σ")
     return _save(fig, folder, "fig3a_graph_error")
 
@@ -129,6 +137,7 @@ def fig3_adversarial(r: Results, folder: Path, metric: str = "delta_variance") -
         ax.set_title(f"{obs} / {regime}")
     axes[0][0].set_ylabel(f"adversarial {METRIC_LABEL.get(metric, metric)}")
     axes[0][-1].legend(fontsize=6)
+    _paper_note(axes[0][0], f"falls monotonically with σ; ρ(σ, OOD error) = {PAPER['c4_rho']}")
     fig.suptitle("Fig. 3B: adversarial error vs σ (median over datasets, band: min–max; black: baselines)")
     return _save(fig, folder, "fig3b_adversarial")
 
@@ -148,7 +157,13 @@ def fig3_error_vs_graph(r: Results, folder: Path, metric: str = "delta_variance"
             xs = [np.median(gm.where(sigma=s)["graph_error"]) for s in sig]
             ys = [np.nanmedian(gm.where(sigma=s)["value"]) for s in sig]
             ax.scatter(gm["graph_error"], gm["value"], s=6, color=COLORS[m], alpha=0.35)
-            ax.plot(xs, ys, "--o", ms=4, color=COLORS[m], label=MODEL_LABEL[m])
+            ax.plot(xs, ys, ls="--", marker=STYLE.get(m, "-o").lstrip("-"), ms=4,
+                    mfc="none" if "matrix" in m else None, color=COLORS[m], label=MODEL_LABEL[m])
+        sig = sorted(set(g["sigma"]), reverse=True)   # the baselines of the same datasets and set
+        xs = [np.median(g.where(sigma=s)["graph_error"]) for s in sig]
+        for col, style, label in (("persistence", ":", "persistence (s' = s)"), ("linear", "-.", "linear fit")):
+            ax.plot(xs, [np.nanmedian(g.where(sigma=s)[col]) for s in sig], style,
+                    color="k" if col == "persistence" else "#555555", lw=1.3, label=label)
         if _positive(g["value"]):
             ax.set_yscale("log")
         ax.set_xlabel("graph error of the dataset's PCMCI+ graph")
@@ -156,6 +171,7 @@ def fig3_error_vs_graph(r: Results, folder: Path, metric: str = "delta_variance"
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel(f"adversarial {METRIC_LABEL.get(metric, metric)}")
     axes[0][-1].legend(fontsize=7)
+    _paper_note(axes[0][0], f"pooled within-cell ρ = +{PAPER['fig3d_rho']}; σ slides points down-left")
     fig.suptitle("Fig. 3D: adversarial error vs graph error (line: σ trajectory)")
     return _save(fig, folder, "fig3d_error_vs_graph")
 
@@ -182,6 +198,11 @@ def fig3_common_cause(r: Results, folder: Path, table: list[dict] | None = None)
             if not np.isfinite(s.rho):
                 ax.text(i + dx, 0.02, "n/a", ha="center", fontsize=7, rotation=90)
     ax.axhline(0, color="k", lw=0.8)
+    ax.axhline(PAPER["c5_before"], color="#999999", ls="--", lw=1, label=f"paper, before: +{PAPER['c5_before']}")
+    ax.axhline(PAPER["c5_after"], color="#d62728", ls="--", lw=1, label=f"paper, after: {PAPER['c5_after']}")
+    for i, t in enumerate(table):
+        if t["model"] == "awm":
+            ax.plot(i - 0.18, PAPER["c5_awm"], "k*", ms=8, label=f"paper, AWM before: +{PAPER['c5_awm']}")
     ax.set_xticks(x, [MODEL_LABEL.get(t["model"], t["model"]) for t in table])
     ax.set_ylabel("within-cell Spearman ρ\n(graph error, adversarial error)")
     ax.set_ylim(-1, 1)

@@ -57,3 +57,26 @@ def test_baseline_errors_table_and_typed_errors() -> None:
         Ridge().predict(train.states, train.actions)
     with pytest.raises(ValueError, match="alpha"):
         Ridge(alpha=-1.0)
+
+
+def hidden_peer(n: int, seed: int, share: float = 0.3) -> Transitions:
+    """linear_two_agents without rel.*, agent 1 MISSING (-99) at t and at t + 1 in ``share`` of the rows each."""
+    from icwm_mj.envs.schema import MISSING
+
+    d = linear_two_agents(n, seed)
+    rng = np.random.default_rng(seed + 100)
+    s, nxt = d.states[:, :4].copy(), d.next_states[:, :4].copy()
+    s[rng.random(n) < share, 2:] = MISSING
+    nxt[rng.random(n) < share, 2:] = MISSING
+    return Transitions(s, d.actions, nxt, d.episode_ids, NAMES[:4], d.action_names)
+
+
+def test_ridge_fits_each_output_where_it_is_observed() -> None:
+    train, test = hidden_peer(3000, 5), hidden_peer(800, 6)
+    from icwm_mj.envs.schema import MISSING
+
+    pred = Ridge().fit(train).predict_dataset(test)
+    # scored on the entries observed at t and t + 1 (as every metric is): exact, as without MISSING
+    e_ridge = mse(pred, test.next_states, MISSING, test.states)
+    e_persist = mse(persistence(test.states), test.next_states, MISSING, test.states)
+    assert e_ridge < 1e-5 * e_persist < 1.0        # the -99 is in neither the fit nor the score

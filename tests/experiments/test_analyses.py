@@ -43,6 +43,8 @@ def test_every_analysis_writes_its_files_rows_and_section(analysed):
     assert {"analysis:error-density", "analysis:layout-shift", "analysis:mask-ablation",
             "analysis:uncertainty"} <= kinds
     ed = [r for r in rows if r["metric"] == "error_density_err"]
+    pages = sorted(p.name for p in (d / "figures").glob("error-density*.png"))   # one page per model
+    assert pages == sorted(f"error-density-{m}.png" for m in {r["model"] for r in ed}), pages
     assert ed and all(r["value"] > 0 and r["persistence"] > 0 and r["linear"] > 0 for r in ed)
     abl = [r for r in rows if r["metric"] == "ablation_rel_error"]
     assert {r["mask"] for r in abl} == {"ground_truth", "discovered", "corrupted", "dense"}

@@ -83,6 +83,39 @@ def test_dry_run_counts_and_estimates(tiny_run, tiny_profile_file, capsys):
     assert "model          6 cells  done     4" in out and "pending     2" in out
 
 
+def test_the_index_resolves_labels_to_cell_folders(tiny_run, tiny_profile_file, capsys):
+    import csv
+
+    index = list(csv.DictReader(open(tiny_run / "give_way" / "tiny" / "index.csv")))
+    assert {r["status"] for r in index} == {"done"}
+    assert len(index) == len({r["key"] for r in index}) and all(Path(r["path"]).is_dir() for r in index)
+    for terms, artifact in ((["stage=dataset", "kind=train", "sigma=0.5", "replicate=0"], "data.arrow"),
+                            (["stage=model", "model=icwm", "sigma=0.99"], "model"),
+                            (["stage=discovery", "algorithm=pcmciplus", "sigma=0.5"], "done.json")):
+        assert main(_args(tiny_profile_file, tiny_run, "--where", *terms)) == 0
+        paths = capsys.readouterr().out.split()
+        assert len(paths) == 1 and (Path(paths[0]) / artifact).exists(), (terms, paths)
+        row = next(r for r in index if r["path"] == paths[0])      # the printed path is the index's
+        assert row["stage"] == terms[0].split("=")[1]
+    assert main(_args(tiny_profile_file, tiny_run, "--ls", "--where", "stage=model")) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert table[0].split()[:2] == ["stage", "env"] and len(table) == 1 + 4          # 2 σ x {awm, icwm}
+    for bad in (["nope=1"], ["stage=dataset", "sigma=0.33"]):                    # unknown column; no match
+        assert main(_args(tiny_profile_file, tiny_run, "--where", *bad)) == 2
+        assert "experiments.run: --where" in capsys.readouterr().err
+
+
+def test_rates_from_a_results_folder_or_an_error(tiny_run, tiny_profile_file, tmp_path, capsys):
+    rates = json.loads((tiny_run / "give_way" / "tiny" / "rates.json").read_text())["rates"]
+    assert rates["model:icwm"]["units"] > 0 and rates["model:icwm"]["seconds_per_unit"] > 0
+    fresh = tmp_path / "fresh"          # an empty store: the estimate comes from the results folder
+    assert main(_args(tiny_profile_file, fresh, "--dry-run", "--rates-from", str(tiny_run / "give_way" / "tiny"))) == 0
+    model_line = next(x for x in capsys.readouterr().out.splitlines() if x.strip().startswith("model "))
+    assert "done     0" in model_line and "(measured rate)" in model_line
+    assert main(_args(tiny_profile_file, fresh, "--dry-run", "--rates-from", str(tmp_path / "typo"))) == 2
+    assert "--rates-from" in capsys.readouterr().err and not (fresh / "give_way").exists()
+
+
 @pytest.mark.slow
 def test_kill_9_then_resume_gives_the_same_table(tiny_run, tiny_profile_file, tmp_path, capsys):
     out = tmp_path / "killed"

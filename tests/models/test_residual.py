@@ -55,3 +55,26 @@ def test_hard_input_gate_closes_an_input_exactly_the_soft_one_only_attenuates_it
         m = make_model("icwm", ModelConfig(gate=kind), FAST).fit(train, val, gate)
         moved[kind] = np.abs(m.predict(val.states, acts) - m.predict(val.states, val.actions)).max()
     assert moved["input_hard"] == 0.0 and moved["input"] > 1e-6
+
+
+def test_missing_targets_are_not_learned() -> None:
+    """Agent 1 MISSING (-99) at t or t + 1 in 30% of rows each: the loss skips those entries, so the
+    model learns the physics of the observed ones (as the metrics score them) instead of the -99 jump."""
+    from icwm_mj.envs.schema import MISSING
+    from icwm_mj.evaluation.baselines import persistence
+
+    def data(n, seed):
+        d = slow_drift(n, seed)
+        rng = np.random.default_rng(seed + 7)
+        s = np.c_[d.states, d.states + 0.5]
+        nxt = np.c_[d.next_states, d.next_states + 0.5]
+        s[rng.random(n) < 0.3, 2:] = MISSING
+        nxt[rng.random(n) < 0.3, 2:] = MISSING
+        return Transitions(s, d.actions, nxt, d.episode_ids, ("agent0.x", "agent0.y", "agent1.x", "agent1.y"),
+                           d.action_names)
+
+    train, val = data(2000, 0), data(600, 1)
+    model = make_model("awm", ModelConfig(), FAST).fit(train, val)
+    e_model = mse(model.predict_dataset(val), val.next_states, MISSING, val.states)
+    e_persist = mse(persistence(val.states), val.next_states, MISSING, val.states)
+    assert e_model < 0.2 * e_persist < 1e-3        # persistence's error is ~1e-4: no -99 anywhere in the score

@@ -31,10 +31,10 @@ def test_c4_reads_a_trend_only_among_models_that_beat_persistence():
     falling = lambda s, rep, m: (1.0 - 0.9 * s) * (0.5 if m == "icwm" else 1.0) * (1 + 0.01 * rep)  # noqa: E731
     good = claim_c4(_table(falling, lambda s, m: 0.5, replicates=6), ["awm", "icwm"])
     assert good["parts"] == {"a": "agree", "b": "agree"}, good["text"]
-    assert "n = 60 datasets × models in 2 groups" in good["text"] and "| icwm | 0.500 | 0.031 | 6 |" in good["text"]
+    assert "n = 60 datasets × models in 2 groups" in good["text"] and "| icwm | 0.5 | 0.0312 | 6 |" in good["text"]
     # five datasets cannot make a two-sided signed-rank test significant (smallest p = 1/16): no verdict
     five = claim_c4(_table(falling, lambda s, m: 0.5, replicates=5), ["awm", "icwm"])
-    assert five["parts"]["b"] == "inconclusive" and "| icwm | 0.500 | 0.062 | 5 |" in five["text"]
+    assert five["parts"]["b"] == "inconclusive" and "| icwm | 0.5 | 0.0625 | 5 |" in five["text"]
     # the same errors, but every model loses to s' = s: nothing is read
     lost = claim_c4(_table(falling, lambda s, m: 3.0), ["awm", "icwm"])
     assert lost["parts"] == {"a": "out of reach", "b": "out of reach"} and lost["verdict"] == "out of reach"
@@ -55,3 +55,17 @@ def test_c3_per_algorithm_and_c5_within_sigma_over_replicates():
     out = claim_c5(_table(lambda s, rep, m: 1.0 + rep, lambda s, m: 2.0))
     assert out["verdict"] == "out of reach"
     assert np.isfinite(c3["tests"]["pcmciplus/definite"]["rho"])
+
+
+def test_numbers_have_one_format_per_table_column():
+    from icwm_mj.sweep.report import fmt, uniform_tables
+
+    # significant digits, positional from 1e-4: 9.99e-4 no longer prints beside "0.001" for 1.28e-3
+    assert [fmt(x) for x in (9.99e-4, 1.28e-3, 38000.0, 0.5, -0.9612)] == ["0.000999", "0.00128", "38000", "0.5",
+                                                                           "-0.961"]
+    assert fmt(None) == fmt(float("nan")) == "–" and fmt(5e-5) == "5.00e-05"
+    md = "text 0.5\n| a | p | n |\n|---|---|---|\n| x | 0.031 | 6 |\n| y | 5.00e-05 | 7 |\n| z | **0.2** | 8 |"
+    out = uniform_tables(md).splitlines()
+    assert out[0] == "text 0.5" and out[1:3] == md.splitlines()[1:3]
+    assert [r.split("|")[2].strip() for r in out[3:]] == ["3.10e-02", "5.00e-05", "**2.00e-01**"]
+    assert [r.split("|")[3].strip() for r in out[3:]] == ["6", "7", "8"]     # integers and text untouched
