@@ -70,6 +70,18 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _unwritable(out: Path) -> str | None:
+    """Why ``out`` cannot hold a sweep (a file, or a folder this user cannot write), or None."""
+    p = out
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        return f"{p} is not a directory"
+    if not os.access(p, os.W_OK | os.X_OK):
+        return f"{p} is not writable"
+    return None
+
+
 def _runs_log(path: Path) -> list[dict]:
     if not path.exists():
         return []
@@ -105,7 +117,7 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
             out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False})
         else:
             nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
-            last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], 0.0)], default=s["time"])
+            last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], s["time"])])
             explicit = any(r["event"] == "killed" and r["id"] == s["id"] for r in log)
             out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": explicit or i + 1 < len(order),
                         "open": not explicit and i + 1 == len(order)})
@@ -114,7 +126,7 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates, run_plan
+    from icwm_mj.sweep import CellStore, build_plan, describe, load_profile, measured_rates
 
     if args.executor == "ray" and not args.dry_run:
         import importlib.util
@@ -122,6 +134,13 @@ def main(argv: list[str] | None = None) -> int:
         if importlib.util.find_spec("ray") is None:   # one line, exit 2, nothing written
             print("experiments.run: --executor ray needs Ray: pip install -e '.[ray]'", file=sys.stderr)
             return 2
+    if args.workers < 1:
+        print(f"experiments.run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
+    problem = _unwritable(Path(args.out)) if not (args.dry_run or args.where or args.ls) else None
+    if problem:                                       # before experts.json or runs.jsonl is written
+        print(f"experiments.run: --out {args.out}: {problem}", file=sys.stderr)
+        return 2
     if args.analysis or args.analysis_replicates:     # refused before any cell runs, not after the sweep
         from experiments.analyses import ANALYSES, replicate_limits
 
@@ -177,6 +196,20 @@ def main(argv: list[str] | None = None) -> int:
     from icwm_mj.sweep.index import write_index
 
     write_index(plan, store, out_dir)         # before any cell runs: the paths are known now
+    from icwm_mj.sweep.cells import StoreLocked
+
+    try:
+        with store.lock():
+            return _sweep(args, profile, root, out_dir, store, plan, rates, command)
+    except StoreLocked as err:
+        print(f"experiments.run: --out: {err}", file=sys.stderr)
+        return 2
+
+
+def _sweep(args, profile, root, out_dir, store, plan, rates, command) -> int:
+    """Run the plan's pending cells (the store's lock held), then write the outputs."""
+    from icwm_mj.sweep import run_plan
+
     log_path = out_dir / "runs.jsonl"
     run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
     _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,

@@ -40,3 +40,33 @@ def test_bad_input_exits_2_with_one_line_naming_the_flag(capsys, argv, flag):
     assert info.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith("t: error: ") and err.count("\n") == 1 and flag in err
+
+
+def test_every_command_writes_under_git_ignored_folders_by_default():
+    """No command changes a tracked file unless a flag asks: each CLI's default output folder is
+    git-ignored (committed results are refreshed with an explicit --out results/... or assets/...)."""
+    import subprocess
+    from pathlib import Path
+
+    from experiments import discovery, world_models
+    from icwm_mj.envs import ground_truth
+    from icwm_mj.experts import train
+    from tools import layouts, view
+
+    root = Path(__file__).resolve().parents[1]
+    if subprocess.run(["git", "rev-parse"], cwd=root, capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    from experiments.run import _parser as run_parser
+    from icwm_mj.collect.__main__ import CollectArgs
+
+    defaults = {"experiments.run --out": run_parser().get_default("out"),
+                "experiments.discovery --out": discovery.OUT, "experiments.world_models --out": world_models.OUT,
+                "experts.train --out": train.RUNS, "tools.layouts --out": layouts.DEFAULT_OUT,
+                "collect --out": CollectArgs.out, "ground truth cache": ground_truth._cache_path(
+                    {"env": "give_way", "obs": "full", "n_agents": 2}).parent,
+                "tools.view gallery work": Path("out/view-gallery"), "discovery data": Path("data/discovery")}
+    for what, path in defaults.items():
+        probe = Path(path) / "probe.file"
+        ignored = subprocess.run(["git", "check-ignore", "-q", str(probe)], cwd=root).returncode == 0
+        assert ignored, f"{what}: default {path} is not git-ignored"
+    assert "out/view-gallery" in Path(view.__file__).read_text()     # the gallery's work folder named above

@@ -60,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_outputs(args) -> None:
+def _check_args(args) -> None:
     for flag, path, suffix in (("--record", args.record, ".viser"), ("--html", args.html, ".html"),
                                ("--screenshot", args.screenshot, ".png")):
         if path is None:
@@ -73,6 +73,8 @@ def _check_outputs(args) -> None:
         raise ViewError("--screenshot photographs the --html file: give --html too")
     if args.fps <= 0:
         raise ViewError(f"--fps must be positive, got {args.fps}")
+    if not 0 <= args.port <= 65535:
+        raise ViewError(f"--port must be in 0..65535 (0: any free port), got {args.port}")
 
 
 def _shoot(args) -> None:
@@ -169,7 +171,7 @@ def run(args) -> int:
         for path in gallery(args.gallery):
             print(path)
         return 0
-    _check_outputs(args)
+    _check_args(args)
     headless = args.record is not None or args.html is not None
     if args.density:
         from icwm_mj.viz.density import (

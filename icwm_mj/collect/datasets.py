@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from icwm_mj.collect.mixture import Behaviour, FixedActionOverride, SigmaMixture
+from icwm_mj.collect.mixture import Behaviour, FixedActionOverride, SigmaMixture, Zeta
 from icwm_mj.collect.rollout import StartHook, rollout
 from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, read_dataset_manifest, save_dataset
 from icwm_mj.envs.core import Sim
@@ -100,6 +100,10 @@ class CollectSpec:
         max_steps: cut episodes at this many transitions (None: the env's limit).
         seed: base seed; the env's and the mixture's seeds are derived from it and the rest of the spec.
         batch: worlds stepped together (part of the data's identity: B changes the episodes).
+        intervention, intervention_steps: the mixture's random-action process ζ and its time scale
+            (:class:`icwm_mj.collect.mixture.Zeta`: ``uniform`` (the paper; steps 0), ``held``,
+            ``ou``). At their defaults they are left out of :meth:`to_dict`, so every uniform
+            dataset keeps the identity (seeds, cell key, manifest) it had before they existed.
     """
 
     env: str
@@ -112,6 +116,8 @@ class CollectSpec:
     max_steps: int | None = None
     seed: int = 0
     batch: int = 64
+    intervention: str = "uniform"
+    intervention_steps: float = 0
 
     def __post_init__(self) -> None:
         check_args(self.env)
@@ -125,6 +131,19 @@ class CollectSpec:
         if not isinstance(self.batch, int) or self.batch < 1:
             raise ValueError(f"batch must be a positive integer, got {self.batch!r}")
         object.__setattr__(self, "sigma", float(self.sigma))
+        Zeta(self.intervention, self.intervention_steps, np.random.default_rng(0))   # validates both
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as a dict, the ζ fields only when not the paper's uniform ζ."""
+        d = dataclasses.asdict(self)
+        if self.intervention == "uniform":
+            del d["intervention"], d["intervention_steps"]
+        return d
+
+    @property
+    def zeta_tag(self) -> str:
+        """``""`` for uniform ζ, else e.g. ``"/held5"`` (seeds' purpose string, file stems)."""
+        return "" if self.intervention == "uniform" else f"/{self.intervention}{self.intervention_steps:g}"
 
     @property
     def agents(self) -> int:
@@ -133,7 +152,8 @@ class CollectSpec:
     @property
     def stem(self) -> str:
         """File stem, e.g. ``train-sigma0.50`` or ``adversarial``."""
-        return f"train-sigma{self.sigma:.2f}" if self.kind == "train" else self.kind
+        stem = f"train-sigma{self.sigma:.2f}" if self.kind == "train" else self.kind
+        return stem + self.zeta_tag.replace("/", "-")
 
 
 def derive_seeds(seed: int, purpose: str) -> tuple[int, int]:
@@ -158,14 +178,14 @@ def adversarial_start(sim: Sim) -> StartHook:
 def behaviour_for(spec: CollectSpec, expert: Expert, rng: np.random.Generator) -> Behaviour:
     """The behaviour policy of ``spec``: the sigma-mixture, plus the north-east override for the
     adversarial navigation set (agents 0 .. n//2 - 1)."""
-    mix = SigmaMixture(expert, spec.sigma, rng)
+    mix = SigmaMixture(expert, spec.sigma, rng, Zeta(spec.intervention, spec.intervention_steps, rng))
     if spec.kind == "adversarial" and spec.env == "navigation":
         return FixedActionOverride(mix, tuple(range(spec.agents // 2)), NORTH_EAST)
     return mix
 
 
 def _manifest_config(spec: CollectSpec, expert: Expert, layout: Layout) -> dict[str, Any]:
-    return {"spec": dataclasses.asdict(spec), "expert_id": expert.id, "layout_hash": layout.hash}
+    return {"spec": spec.to_dict(), "expert_id": expert.id, "layout_hash": layout.hash}
 
 
 def collect(spec: CollectSpec, expert: Expert, *, layout: Layout | str | None = None,
@@ -174,7 +194,7 @@ def collect(spec: CollectSpec, expert: Expert, *, layout: Layout | str | None = 
     if expert.env != spec.env:
         raise ValueError(f"expert {expert.id!r} is for env {expert.env!r}, spec.env is {spec.env!r}")
     lay = resolve_layout(spec.env, layout, spec.n_agents)
-    purpose = f"{spec.env}/n{lay.n_agents}/{spec.obs}/{spec.kind}/sigma={spec.sigma!r}"
+    purpose = f"{spec.env}/n{lay.n_agents}/{spec.obs}/{spec.kind}/sigma={spec.sigma!r}{spec.zeta_tag}"
     env_seed, policy_seed = derive_seeds(spec.seed, purpose)
     sim = make(spec.env, layout=lay, obs=spec.obs, batch=spec.batch, seed=env_seed)
     behaviour = behaviour_for(spec, expert, np.random.default_rng(policy_seed))

@@ -25,14 +25,69 @@ class Behaviour(Protocol):
     def __call__(self, obs: np.ndarray, sim: Sim) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-class SigmaMixture:
-    """pi^sigma: per agent and step, uniform random with probability ``sigma``, else the expert.
+INTERVENTIONS = ("uniform", "held", "ou")
+"""The random-action process ζ of the mixture: i.i.d. uniform each step (the paper), uniform values
+held for ``steps`` steps, or an Ornstein–Uhlenbeck process with time scale ``steps`` (issue 29: all
+three are independent of the state, so the soft-intervention argument holds; the persistent ones
+travel further before the expert takes over)."""
 
-    Both the coin flips (B, n) and the uniform actions (B, n, action_dim) are drawn every step
-    from ``rng`` whatever sigma is, so the random stream does not depend on the outcomes.
+
+class Zeta:
+    """ζ_t of every (world, agent): ``(B, n, action_dim)`` per call, advanced one step per call.
+
+    ``uniform``: a fresh U[-1, 1] draw each step. ``held``: a U[-1, 1] draw kept for ``steps``
+    steps (each (world, agent) on its own phase-shifted clock). ``ou``: ζ_{t+1} = a ζ_t +
+    √(1 − a²) s ε with a = exp(−1 / steps) and s = 1/√3 (the uniform's sd), clipped to [-1, 1], so
+    its marginal is close to the uniform's and its correlation time is ``steps``.
     """
 
-    def __init__(self, expert: Expert, sigma: float, rng: np.random.Generator):
+    def __init__(self, kind: str, steps: float, rng: np.random.Generator):
+        if kind not in INTERVENTIONS:
+            raise ValueError(f"intervention must be one of {INTERVENTIONS}, got {kind!r}")
+        if kind == "uniform" and steps:
+            raise ValueError(f"intervention_steps: uniform ζ has no time scale, got {steps!r}")
+        if kind != "uniform" and not (isinstance(steps, (int, float)) and not isinstance(steps, bool)
+                                      and steps >= 1):
+            raise ValueError(f"intervention_steps: {kind} ζ needs a time scale >= 1 step, got {steps!r}")
+        if kind == "held" and int(steps) != steps:
+            raise ValueError(f"intervention_steps: held ζ holds a whole number of steps, got {steps!r}")
+        self.kind, self.steps, self.rng = kind, steps, rng
+        self.value: np.ndarray | None = None
+        self.age: np.ndarray | None = None
+
+    @property
+    def id(self) -> str:
+        return "uniform" if self.kind == "uniform" else f"{self.kind}({self.steps:g})"
+
+    def __call__(self, shape: tuple[int, ...]) -> np.ndarray:
+        fresh = self.rng.uniform(-1.0, 1.0, shape)        # drawn every step whatever the kind
+        if self.kind == "uniform":
+            return fresh
+        if self.value is None or self.value.shape != shape:
+            self.value = fresh.copy()
+            self.age = self.rng.integers(0, int(np.ceil(self.steps)), shape[:2])   # desynchronized clocks
+            return self.value.copy()
+        if self.kind == "held":
+            self.age = self.age + 1
+            renew = self.age >= self.steps
+            self.age[renew] = 0
+            self.value[renew] = fresh[renew]
+        else:
+            a = np.exp(-1.0 / self.steps)
+            eps = self.rng.standard_normal(shape)
+            self.value = np.clip(a * self.value + np.sqrt(1 - a * a) * eps / np.sqrt(3.0), -1.0, 1.0)
+        return self.value.copy()
+
+
+class SigmaMixture:
+    """pi^sigma: per agent and step, ζ with probability ``sigma``, else the expert.
+
+    ζ is i.i.d. uniform (the paper) unless a persistent :class:`Zeta` is given. The coin flips
+    (B, n) and ζ's draws are made every step from ``rng`` whatever sigma is, so the random stream
+    does not depend on the outcomes.
+    """
+
+    def __init__(self, expert: Expert, sigma: float, rng: np.random.Generator, zeta: Zeta | None = None):
         if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= float(sigma) <= 1.0:
             raise ValueError(f"sigma must be a number in [0, 1], got {sigma!r}")
         if not isinstance(rng, np.random.Generator):
@@ -40,12 +95,14 @@ class SigmaMixture:
         self.expert = expert
         self.sigma = float(sigma)
         self.rng = rng
-        self.id = f"sigma-mixture({expert.id}, sigma={self.sigma:g})"
+        self.zeta = zeta if zeta is not None else Zeta("uniform", 0, rng)
+        kind = "" if self.zeta.kind == "uniform" else f", zeta={self.zeta.id}"
+        self.id = f"sigma-mixture({expert.id}, sigma={self.sigma:g}{kind})"
 
     def __call__(self, obs: np.ndarray, sim: Sim) -> tuple[np.ndarray, np.ndarray]:
         shape = (sim.B, sim.n_agents)
         coin = self.rng.random(shape) < self.sigma
-        uniform = self.rng.uniform(-1.0, 1.0, shape + (sim.action_dim,))
+        uniform = self.zeta(shape + (sim.action_dim,))
         if self.sigma >= 1.0:
             return uniform, np.ones(shape, bool)
         expert = np.asarray(self.expert.act(obs, sim), dtype=np.float64)

@@ -249,13 +249,23 @@ def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
     return discover_episodes(episodes, names, view, algorithm=algorithm, settings=settings)
 
 
-def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
+def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical", **setting: Any) -> dict[str, float]:
     """:func:`mask_scores` of ``discovery``'s view mask (the discovery view is what graphs are
-    scored on)."""
-    return mask_scores(discovery.view_mask, truth, matrix=matrix)
+    scored on); ``setting`` (env=, obs=, n_agents=) is checked against the truth's."""
+    return mask_scores(discovery.view_mask, truth, matrix=matrix, **setting)
 
 
-def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[str, float]:
+def check_setting(truth: Any, **setting: Any) -> None:
+    """Refuse to score against a truth measured for another env / observation mode / agent count:
+    their variable names can coincide (give_way and 2-agent navigation share agent0.x ... agent1.vy)."""
+    meta = getattr(truth, "meta", None) or {}
+    bad = [f"{k}: the mask's is {v!r}, the truth's {meta[k]!r}" for k, v in setting.items()
+           if v is not None and k in meta and meta[k] != v]
+    if bad:
+        raise ValueError("truth: measured for another setting (" + "; ".join(bad) + ")")
+
+
+def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting: Any) -> dict[str, float]:
     """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
     AUROC and AP of the mask ``m`` (over the discovery view) against ``truth``'s ``matrix``
     (default ``typical``); plus ``true_edges`` and ``found_edges``, and (for a
@@ -267,6 +277,7 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical") -> dict[s
     under contact or at a wall or joint limit left out)."""
     from .metrics import auroc, average_precision
 
+    check_setting(truth, **setting)      # env=, obs=, n_agents= of the data the mask came from
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
     out = graph_metrics(m, true)
     out["true_edges"] = float(np.asarray(true, bool).sum())
@@ -372,7 +383,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
                    "algorithm": a, "profile": profile, "transitions": int(ds.n_transitions),
                    "episodes": int(ds.n_episodes), "expert": ds.manifest.get("expert_id"),
                    "seconds": d.seconds, "dropped": d.result["dropped"],
-                   **made_with, **graph_scores(d, truths[obs])}
+                   **made_with, **graph_scores(d, truths[obs], env=env, obs=obs, n_agents=n)}
             if out is not None:
                 from icwm_mj.io import atomic_write_text
                 atomic_write_text(paths[a], json.dumps(row, indent=1, default=float))

@@ -341,7 +341,13 @@ def train(env: str, *, n_agents: int | None = None, obs: str = "full", frames: i
     out = Path(out) if out is not None else checkpoint_dir(env, n_agents, obs, root=RUNS)
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / "train_state.pt"
-    resume = torch.load(state_path, map_location="cpu", weights_only=False) if state_path.exists() else None
+    resume = None
+    if state_path.exists():     # weights_only: a crafted train_state.pt in --out cannot run code on resume
+        try:
+            resume = torch.load(state_path, map_location="cpu", weights_only=True)
+        except Exception as err:  # noqa: BLE001 - pickle refusals come as several types
+            raise ValueError(f"{state_path}: not a training state this code wrote, refused "
+                             f"({type(err).__name__}: {str(err).splitlines()[0][:200]})") from None
     if resume is not None:
         if resume["env"] != [env, n_agents, obs]:
             raise ValueError(f"{state_path}: was trained for {resume['env']}, not {[env, n_agents, obs]}")

@@ -9,9 +9,13 @@ key names the whole chain of configs that produced it. Its folder is
 * ``config.json`` — written first (stage, config, inputs, label);
 * the stage's artifacts (each written atomically by the stage);
 * ``log.txt`` — everything the stage printed;
-* ``done.json`` — written last, atomically: outputs, the size and SHA-256 of every artifact,
-  seconds, versions. A cell counts as finished only when ``done.json`` is there and every
-  artifact it lists still has its recorded size;
+* ``done.json`` — written last, atomically and sealed (:func:`icwm_mj.io.write_manifest`):
+  outputs, the size and SHA-256 of every artifact, the SHA-256 of each input cell's ``done.json``,
+  seconds, versions. A cell counts as finished only when its ``done.json`` is intact, every
+  artifact still has its recorded hash, and every input is finished and unchanged since; anything
+  else (an edit, a flipped byte, an input recomputed) makes it pending, so the next run recomputes
+  it and everything downstream. (Cells of schema 1, written before the seal, are checked by their
+  artifacts' hashes only.);
 * ``failed.json`` — instead of ``done.json`` when the stage raised: error and traceback.
 
 A run killed at any moment (``kill -9`` included) leaves cells without ``done.json``; the next run
@@ -33,10 +37,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from icwm_mj.io import atomic_write_text, sha256_file
+from icwm_mj.io import atomic_write_text, sha256_file, write_manifest
 
-CELL_SCHEMA = 1
+CELL_SCHEMA = 2
 RESERVED = {"config.json", "done.json", "failed.json", "log.txt"}
+LOCK = ".sweep.lock"
+
+
+class StoreLocked(RuntimeError):
+    """Another sweep holds the store's lock."""
 
 
 def canonical(obj: Any) -> str:
@@ -78,23 +87,75 @@ class CellStore:
 
     def __init__(self, root: str | os.PathLike) -> None:
         self.root = Path(root)
+        self._hashes: dict[tuple, str] = {}      # (path, size, mtime_ns, inode) -> sha256: hash each file once
 
     def path(self, cell: Cell | tuple[str, str]) -> Path:
         stage, key = (cell.stage, cell.key) if isinstance(cell, Cell) else cell
         return self.root / "cells" / stage.replace(":", "-") / key
 
+    def _sha256(self, p: Path) -> str:
+        st = p.stat()
+        sig = (str(p), st.st_size, st.st_mtime_ns, st.st_ino)
+        if sig not in self._hashes:
+            self._hashes[sig] = sha256_file(p)
+        return self._hashes[sig]
+
     def done_record(self, cell: Cell | tuple[str, str]) -> dict[str, Any] | None:
-        """The cell's ``done.json`` if it is finished and its artifacts are intact, else None."""
-        d = self.path(cell)
+        """The cell's ``done.json`` if it is finished and intact, else None: the seal, every
+        artifact's size and SHA-256, and (recursively) every input cell finished with the very
+        ``done.json`` this cell was computed from."""
+        return self._verified(self.path(cell), set())
+
+    def _verified(self, d: Path, seen: set) -> dict[str, Any] | None:
+        from icwm_mj.io import ManifestError, verify_manifest
+
         try:
             rec = json.loads((d / "done.json").read_text())
-        except (OSError, json.JSONDecodeError):
+            if rec.get("schema", 1) >= 2:
+                rec = verify_manifest(rec, d / "done.json")
+        except (OSError, json.JSONDecodeError, ManifestError):
             return None
-        for name, meta in rec.get("files", {}).items():
-            p = d / name
-            if not p.is_file() or p.stat().st_size != meta["size"]:
-                return None
+        try:
+            for name, meta in rec.get("files", {}).items():
+                p = d / name
+                if not p.is_file() or p.stat().st_size != meta["size"] or self._sha256(p) != meta["sha256"]:
+                    return None
+            for key, digest in rec.get("inputs_done", {}).items():
+                found = list((self.root / "cells").glob(f"*/{key}/done.json"))
+                if len(found) != 1 or key in seen or self._sha256(found[0]) != digest:
+                    return None
+                if self._verified(found[0].parent, seen | {key}) is None:
+                    return None
+        except (OSError, KeyError, TypeError):
+            return None
         return rec
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold ``root/.sweep.lock`` (an exclusive ``flock``) for one sweep; a second sweep on the same
+        store gets :class:`StoreLocked` naming the holder, instead of racing it cell by cell."""
+        import fcntl
+
+        self.root.mkdir(parents=True, exist_ok=True)
+        fh = open(self.root / LOCK, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise StoreLocked(f"{self.root} is in use by a sweep ({holder}); wait for it, or use another "
+                              "--out (--dry-run, --where, --ls and --report-only do not need the lock)") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {platform.node()} since {time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}")
+        fh.flush()
+        try:
+            yield self
+        finally:
+            fh.truncate(0)
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
 
     def is_done(self, cell: Cell) -> bool:
         return self.done_record(cell) is not None
@@ -165,9 +226,10 @@ def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None =
         seconds = time.time() - t0
         done = {"schema": CELL_SCHEMA, "key": cell.key, "stage": cell.stage, "label": cell.label,
                 "seconds": seconds, "outputs": outputs or {}, "files": _artifacts(d), "versions": _versions(),
+                "inputs_done": {key: sha256_file(inputs[role] / "done.json") for role, key in cell.inputs.items()},
                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "host": platform.node(),
                 "tags": cell.tags, "cost_units": cell.config.get("_units")}
-        atomic_write_text(d / "done.json", json.dumps(done, indent=1))
+        write_manifest(d / "done.json", done)
         return {"key": cell.key, "stage": cell.stage, "status": "done", "seconds": seconds}
     except Exception as err:  # noqa: BLE001 - a failing cell is recorded, the sweep goes on
         seconds = time.time() - t0

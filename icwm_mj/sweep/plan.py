@@ -71,7 +71,7 @@ def _expert_id(env: str, agents: int, obs: str, cache: dict) -> str:
 def _spec_dict(**kw: Any) -> dict[str, Any]:
     from icwm_mj.collect import CollectSpec
 
-    return dataclasses.asdict(CollectSpec(**kw))
+    return CollectSpec(**kw).to_dict()     # ζ fields only when not uniform: the keys of uniform data stay
 
 
 def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
@@ -125,7 +125,9 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         tags = {**base, "regime": regime.name, "replicate": rep, "sigma": sigma,
                                 "transitions": n}
                         spec = _spec_dict(env=env, kind="train", obs=obs, n_agents=agents, sigma=sigma,
-                                          transitions=n, seed=p.seed + rep, batch=p.batch)
+                                          transitions=n, seed=p.seed + rep, batch=p.batch,
+                                          intervention=regime.intervention,
+                                          intervention_steps=regime.intervention_steps)
                         data = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": n},
                                              label=f"data {env}/{obs}/n{agents}/{regime.name}/r{rep}/σ={sigma}",
                                              tags={**tags, "kind": "train"}))

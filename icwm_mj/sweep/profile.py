@@ -10,6 +10,7 @@ error that names them.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -29,12 +30,16 @@ class ProfileError(ValueError):
 
 @dataclass(frozen=True)
 class Regime:
-    """A sample regime: ``transitions`` per training dataset, or the paper's cardinality table of
-    ``icwm_mj.collect.PROFILES[collect_profile]`` when ``transitions`` is 0."""
+    """A collection regime: ``transitions`` per training dataset, or the paper's cardinality table of
+    ``icwm_mj.collect.PROFILES[collect_profile]`` when ``transitions`` is 0; and the mixture's
+    random-action process ζ (``intervention`` = ``uniform`` (the paper), ``held`` or ``ou``, with
+    its time scale ``intervention_steps``; see :class:`icwm_mj.collect.mixture.Zeta`)."""
 
     name: str
     transitions: int = 0
     collect_profile: str = "paper"
+    intervention: str = "uniform"
+    intervention_steps: float = 0
 
 
 @dataclass(frozen=True)
@@ -118,8 +123,8 @@ class SweepProfile:
                     check_args(self.env, **{kw: v})
                 except ValueError as e:
                     raise ProfileError(f"{name}: {e}") from None
-        if not self.sigmas or any(not 0 <= s <= 1 for s in self.sigmas):
-            raise ProfileError(f"sigmas: need values in [0, 1], got {self.sigmas}")
+        if not self.sigmas or any(not _number(s) or not 0 <= s <= 1 for s in self.sigmas):
+            raise ProfileError(f"sigmas: need numbers in [0, 1], got {list(self.sigmas)}")
         for name in ("models", "sigma0_models"):
             bad = [m for m in getattr(self, name) if m not in MODEL_KINDS]
             if bad:
@@ -131,8 +136,53 @@ class SweepProfile:
             raise ProfileError(f"model_mask: {self.model_mask!r} is not among algorithms {self.algorithms}")
         for name in ("seeds", "replicates", "batch", "eval_episodes", "eval_batch", "truth_worlds",
                      "truth_states", "epochs", "batch_size"):
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+            if not _integer(getattr(self, name)) or getattr(self, name) < 1:
                 raise ProfileError(f"{name}: must be a positive integer, got {getattr(self, name)!r}")
+        for name in ("seed", "eval_max_steps", "discovery_max_transitions", "patience"):
+            if not _integer(getattr(self, name)) or getattr(self, name) < 0:
+                raise ProfileError(f"{name}: must be an integer >= 0, got {getattr(self, name)!r}")
+        if not _number(self.lr) or not self.lr > 0:
+            raise ProfileError(f"lr: must be a positive number, got {self.lr!r}")
+        for kind, epochs in self.epochs_by_model.items():
+            if kind not in MODEL_KINDS or not _integer(epochs) or epochs < 1:
+                raise ProfileError(f"epochs_by_model.{kind}: needs a known model kind and a positive integer, "
+                                   f"got {epochs!r} (kinds: {MODEL_KINDS})")
+        _check_fields("discovery", self.discovery, "icwm_mj.settings", "DiscoverySettings")
+        _check_fields("model_config", self.model_config, "icwm_mj.models", "ModelConfig")
+        for kind, cfg in self.model_config_by_model.items():
+            if kind not in MODEL_KINDS:
+                raise ProfileError(f"model_config_by_model.{kind}: unknown model kind (known: {MODEL_KINDS})")
+            _check_fields(f"model_config_by_model.{kind}", cfg, "icwm_mj.models", "ModelConfig")
+        from icwm_mj.models import ModelConfig
+        from icwm_mj.sweep.stages import discovery_settings
+
+        kinds = ("awm", *self.model_config_by_model)
+
+        def model_configs() -> list:
+            return [ModelConfig(n_agents=a, **{**self.model_config, **self.model_config_by_model.get(k, {})})
+                    for a in self.agents for k in kinds]
+
+        for key, build in (("discovery", lambda: discovery_settings(self.env, self.discovery)),
+                           ("model_config", model_configs)):
+            try:                        # the values too: what a cell would build, built once here
+                build()
+            except (TypeError, ValueError) as err:
+                raise ProfileError(f"{key}: {err}") from None
+        from icwm_mj.collect import PROFILES
+
+        for r in self.regimes:
+            if not _integer(r.transitions) or r.transitions < 0:
+                raise ProfileError(f"regimes.{r.name}.transitions: must be an integer >= 0 (0: the paper's "
+                                   f"cardinality), got {r.transitions!r}")
+            if r.collect_profile not in PROFILES:
+                raise ProfileError(f"regimes.{r.name}.collect_profile: {r.collect_profile!r} is not one of "
+                                   f"{sorted(PROFILES)}")
+            from icwm_mj.collect.mixture import Zeta
+
+            try:
+                Zeta(r.intervention, r.intervention_steps, None)
+            except ValueError as err:
+                raise ProfileError(f"regimes.{r.name}: {err}") from None
         if not self.regimes:
             raise ProfileError("regimes: at least one sample regime is needed")
         bad = [e for e in self.eval_sets if e not in ("adversarial", "biased_optimal", "random")]
@@ -152,11 +202,33 @@ class SweepProfile:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "regimes":
-                v = [{"name": r.name, "transitions": r.transitions, "collect_profile": r.collect_profile} for r in v]
+                v = [dataclasses.asdict(r) for r in v]
             elif isinstance(v, tuple):
                 v = list(v)
             out[f.name] = v
         return out
+
+
+def _integer(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)          # `seeds = true` is not K = 1
+
+
+def _number(v: Any) -> bool:
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_fields(key: str, table: Any, module: str, cls: str) -> None:
+    """``table``'s keys are fields of the dataclass ``module.cls`` (a typo fails here, not in a cell)."""
+    import importlib
+
+    if not isinstance(table, dict):
+        raise ProfileError(f"{key}: must be a table, got {table!r}")
+    known = {f.name for f in fields(getattr(importlib.import_module(module), cls))}
+    bad = sorted(set(table) - known)
+    if bad:
+        raise ProfileError(f"{key}: unknown keys {bad} (fields of {cls}: {sorted(known)})")
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -209,17 +281,24 @@ def load_profile(env: str, preset: str = "paper", *, path: str | Path | None = N
     regimes = []
     for n in names:
         r = regimes_raw[n]
-        extra = set(r) - {"transitions", "collect_profile"}
+        extra = set(r) - ({f.name for f in fields(Regime)} - {"name"}) if isinstance(r, dict) else set()
         if extra:
             raise ProfileError(f"regimes.{n}: unknown keys {sorted(extra)}")
-        regimes.append(Regime(n, int(r.get("transitions", 0)), str(r.get("collect_profile", "paper"))))
+        if not isinstance(r, dict):
+            raise ProfileError(f"regimes.{n}: must be a table, got {r!r}")
+        regimes.append(Regime(n, **r))
     known = {f.name for f in fields(SweepProfile)} - {"env", "name", "regimes"}
     extra = set(data) - known
     if extra:
         raise ProfileError(f"{path} [{preset}]: unknown keys {sorted(extra)} (known: {sorted(known)})")
     for k in ("sigmas", "obs", "agents", "models", "sigma0_models", "algorithms", "eval_sets"):
         if k in data:
+            if not isinstance(data[k], (list, tuple)):
+                raise ProfileError(f"{k}: must be a list, got {data[k]!r}")
             data[k] = tuple(data[k])
     if "sigmas" in data:
-        data["sigmas"] = tuple(float(s) for s in data["sigmas"])
-    return SweepProfile(env=env, name=preset, regimes=tuple(regimes), **data)
+        data["sigmas"] = tuple(float(s) if _number(s) else s for s in data["sigmas"])
+    try:
+        return SweepProfile(env=env, name=preset, regimes=tuple(regimes), **data)
+    except TypeError as err:        # a wrong type the checks above did not name (e.g. a list of tables)
+        raise ProfileError(f"{path} [{preset}]: {err}") from None

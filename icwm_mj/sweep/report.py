@@ -169,9 +169,12 @@ def claim_c3(r: Results) -> dict[str, Any]:
 
 def _reach(units: list[dict]) -> tuple[bool, float]:
     """(in reach, median MSE / persistence MSE) of a group of units: a trend is read only where the
-    models beat ŝ_{t+1} = s_t."""
+    models beat both trivial baselines of the same data, ŝ_{t+1} = s_t and the linear fit (median
+    MSE below each)."""
     ratio = float(np.nanmedian([u["ratio"] for u in units])) if units else float("nan")
-    return bool(np.isfinite(ratio) and ratio < 1.0), ratio
+    lin = float(np.nanmedian([u["linear_ratio"] for u in units])) if units else float("nan")
+    beats_linear = not np.isfinite(lin) or ratio < lin      # no linear baseline recorded: persistence only
+    return bool(np.isfinite(ratio) and ratio < 1.0 and beats_linear), ratio
 
 
 def _groups(units: list[dict], *keys: str) -> dict[tuple, list[dict]]:
@@ -207,13 +210,14 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
         stat = (f"pooled ρ = {fmt(res.rho, 2)}, permutation p = {fmt(res.p)}, n = {res.n} datasets × models in "
                 f"{res.groups} groups")
     else:
-        v1, stat = "out of reach", "no group beats persistence"
+        v1, stat = "out of reach", "no group beats persistence and the linear fit"
     worst = max((x[3] for x in out_of_reach), default=float("nan"))
-    lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {fmt(worst, 3)}×), so their σ trend is not read"
-            if out_of_reach else "")
+    lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {fmt(worst, 3)}× its MSE, or to the linear fit), so "
+            "their σ trend is not read" if out_of_reach else "")
     part1 = (f"**(a) {eval_set} error falls with σ.** Unit: one (training dataset, model), its ensemble members "
              f"averaged. Baselines first: a (obs, regime, model) group enters the test only if its median MSE is "
-             f"below persistence's on this set; {len(out_of_reach)} of {n_groups} groups are out of reach{lost}. "
+             f"below both persistence's and the linear fit's on this set; {len(out_of_reach)} of {n_groups} groups "
+             f"are out of reach{lost}. "
              f"Within-group "
              f"Spearman of σ and Δ_variance over the groups in reach: {stat}. Expected ρ < 0. Verdict (a): "
              f"**{v1}**.\n\n" + "\n".join(lines))
@@ -251,7 +255,9 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
     else:
         v2 = "inconclusive"
     part2 = (f"**(b) ICWM / R-ICWM lowest at high σ (σ = {top:g}).** At this σ the models' median MSE is "
-             f"{fmt(ratio_top, 3)}× persistence's ({'in reach' if ok_top else 'out of reach: not read'}). A masked "
+             f"{fmt(ratio_top, 3)}× persistence's, the linear fit's "
+             f"{fmt(np.nanmedian([u['linear_ratio'] for u in h]), 3)}× "
+             f"({'in reach' if ok_top else 'out of reach: not read'}). A masked "
              f"model has the lowest median {eval_set} Δ_variance in {wins} of {n_groups_b} (obs, regime) groups: "
              + "; ".join(best_lines) + ". Each masked model against AWM trained on the same dataset (unit: dataset, "
              "members averaged; two-sided Wilcoxon signed-rank on log ratios):\n\n"
@@ -296,7 +302,8 @@ def claim_c5(r: Results, eval_set: str = "adversarial") -> dict[str, Any]:
             "pools σ within (obs, regime, agents, model); 'after' fixes σ too, so only the independent replicates "
             "of one cell vary (the paper's cell: env, observation, σ, architecture; its pooled values +0.59 before, "
             "-0.01 after, AWM +0.69). Pooled within-cell ρ with a within-cell permutation p.\n\n" + "\n".join(lines) +
-            f"\n\nAgree needs the models to beat persistence on this set, a significant positive ρ before, |ρ| < 0.2 "
+            f"\n\nAgree needs the models to beat persistence and the linear fit on this set, a significant positive ρ "
+            f"before, |ρ| < 0.2 "
             f"and p ≥ {ALPHA} after with ≥ 4 cells and ≥ 20 units, and AWM showing the 'before' association too; "
             "disagree: a significant positive ρ after.")
     return {"verdict": v, "text": text}

@@ -128,8 +128,9 @@ def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
     c = cell.config
     # the states are drawn by the expert the datasets use (pinned in the config, so in the key)
     expert = load_pinned_expert(c["env"], c["n_agents"], c["obs"], c["expert_id"])
+    # the cell is the cache (keyed and hashed): no read of data/cache/ground_truth, which nothing verifies
     g = ground_truth_graph(c["env"], obs=c["obs"], n_agents=c["n_agents"], n_states=c["n_states"],
-                           n_worlds=c["n_worlds"], seed=c["seed"], expert=expert)
+                           n_worlds=c["n_worlds"], seed=c["seed"], expert=expert, cache=False)
     if g.meta.get("expert") != c["expert_id"]:
         raise RuntimeError(f"ground truth: sampled with expert {g.meta.get('expert')!r}, planned {c['expert_id']!r}")
     g.save(folder / "truth.json")
@@ -167,7 +168,11 @@ def stage_score(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
 
     view_mask = load_cell_mask(inputs["discovery"], "view_mask.npz")
     truth = load_cell_truth(inputs["truth"])
-    scores = mask_scores(view_mask, truth, matrix=cell.config["matrix"])
+    data_key = json.loads((inputs["discovery"] / "config.json").read_text())["inputs"]["data"]
+    spec = json.loads((inputs["discovery"].parents[1] / "dataset" / data_key / "config.json").read_text())
+    spec = spec["config"]["spec"]       # the setting of the data the mask was discovered on
+    scores = mask_scores(view_mask, truth, matrix=cell.config["matrix"], env=spec["env"], obs=spec["obs"],
+                         n_agents=spec["n_agents"])
     scores = {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in scores.items()}
     atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
     return {"graph_error": scores.get("normalized_spectral"), "shd": scores.get("shd")}

@@ -44,6 +44,8 @@ from icwm_mj.viz.scene3d import SceneDrawer, SceneGeometry, scene_geometry, set_
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8080
+MAX_RECORDING_BYTES = 512 * 2**20
+"""The largest decompressed ``.viser`` recording read (a 500-step replay is a few MB)."""
 KINDS = {".toml": "layout", ".xml": "mjcf", ".arrow": "dataset", ".viser": "recording"}
 
 
@@ -530,8 +532,14 @@ def decode_recording(raw: bytes) -> dict[str, Any]:
     if len(raw) < 16:
         raise ValueError("file too short")
     size = int.from_bytes(raw[:8], "little")
+    if size > MAX_RECORDING_BYTES:          # checked before any buffer of that size is allocated
+        raise ValueError(f"the header declares {size:,} bytes, over the {MAX_RECORDING_BYTES:,}-byte limit")
     inner = zstandard.ZstdDecompressor().decompress(raw[8:], max_output_size=size)
+    if len(inner) != size:
+        raise ValueError(f"the header declares {size:,} bytes, the content has {len(inner):,}")
     n = int.from_bytes(inner[:8], "little")
+    if not 0 < n <= len(inner) - 8:
+        raise ValueError(f"the msgpack length {n:,} does not fit the {len(inner):,}-byte content")
     out = msgspec.msgpack.decode(inner[8:8 + n])
     if not isinstance(out, dict) or "messages" not in out:
         raise ValueError("no messages in the recording")

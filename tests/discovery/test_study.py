@@ -79,6 +79,11 @@ def test_perfect_mask_scores_zero_error(give_way_99):
                         d.mask, 0.0, "pcmciplus", d.settings, d.view)
     s = graph_scores(perfect, truth)
     assert s["shd"] == 0 and s["frobenius_binary"] == 0 and s["auroc"] == 1.0 and s["spectral_binary"] == 0
+    assert graph_scores(perfect, truth, env="give_way", obs="full", n_agents=2)["shd"] == 0
+    # a navigation truth has give_way's variable names (agent0.x ... agent1.vy): the setting refuses it
+    nav = ground_truth_graph("navigation", n_agents=2, n_states=64, n_worlds=32)
+    with pytest.raises(ValueError, match="env: the mask's is 'give_way', the truth's 'navigation'"):
+        graph_scores(perfect, nav, env="give_way", obs="full", n_agents=2)
 
 
 def test_terminal_frame_makes_door_states_vary():

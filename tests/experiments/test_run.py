@@ -186,3 +186,47 @@ def test_bad_env_and_missing_ray_are_one_line_and_write_nothing(tiny_profile_fil
         assert capsys.readouterr().err.strip().splitlines() == [
             "experiments.run: --executor ray needs Ray: pip install -e '.[ray]'"]
     assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def test_bad_flags_out_and_profile_values_are_one_line_before_anything_is_written(tiny_profile_file, tmp_path,
+                                                                                   capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text(TINY.read_text().replace("transitions = 480", "transitions = -1500"))
+    cases = [(_args(tiny_profile_file, afile), "is not a directory"),
+             (_args(tiny_profile_file, afile / "sub"), "is not a directory"),
+             (_args(tiny_profile_file, tmp_path / "w", "--workers", "0"), "--workers must be >= 1"),
+             (_args(bad_toml, tmp_path / "t"), "regimes.normal.transitions"),
+             (_args(tiny_profile_file, tmp_path / "p", profile="smokey"), "preset 'smokey'")]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "bad.toml"]      # nothing written
+    if os.geteuid() != 0:                                    # root may write anywhere
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        assert main(_args(tiny_profile_file, ro)) == 2 and "is not writable" in capsys.readouterr().err
+
+
+def test_a_second_sweep_on_the_same_out_is_refused(tiny_run, tiny_profile_file, capsys):
+    from icwm_mj.sweep.cells import CellStore
+
+    with CellStore(tiny_run).lock():                         # a sweep in progress
+        assert main(_args(tiny_profile_file, tiny_run)) == 2
+        assert "in use by a sweep" in capsys.readouterr().err
+        assert main(_args(tiny_profile_file, tiny_run, "--report-only")) == 0    # reading needs no lock
+
+
+def test_a_run_killed_before_its_first_heartbeat_has_no_negative_wall_time():
+    from experiments.run import invocations
+    from icwm_mj.sweep.plan import Plan
+
+    class _Store:
+        def path(self, c):
+            return Path("/nonexistent")
+
+    log = [{"event": "start", "id": "a", "time": 1.8e9}]      # killed at once: no heartbeat, no cell
+    [rec] = invocations(log, _Store(), Plan(None, []))
+    assert rec["wall_seconds"] == 0.0

@@ -244,3 +244,29 @@ def test_flat_parameter_buffer_receives_every_gradient():
     # the torchrl actor (what checkpoints and pi_exp use) sees the trained values
     obs = data["obs"][:5]
     torch.testing.assert_close(L.mlp(obs), L.mlp.mlp(obs))
+
+
+def test_a_crafted_training_state_is_refused_not_run(tmp_path, capsys):
+    import pickle
+
+    marker = tmp_path / "pwned"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))          # would create the marker when unpickled
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "train_state.pt").write_bytes(pickle.dumps({"actor": Payload()}))
+    with pytest.raises(SystemExit) as exit_:
+        train_main(TINY + ["--frames", "600", "--out", str(out)])
+    assert exit_.value.code == 2 and not marker.exists()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a training state this code wrote, refused" in err[0]
+
+
+def test_the_default_out_is_not_the_shipped_checkpoint():
+    from icwm_mj.experts import ASSETS, checkpoint_dir
+    from icwm_mj.experts.train import RUNS
+
+    assert checkpoint_dir("give_way", root=RUNS) != checkpoint_dir("give_way") and ASSETS not in RUNS.parents

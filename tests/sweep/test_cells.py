@@ -59,3 +59,73 @@ def test_failure_is_recorded_with_traceback(tmp_path):
     assert not (store.path(cell) / "done.json").exists()
     assert execute_cell(cell, tmp_path, _write)["status"] == "done"     # the next run retries it
     assert store.failure(cell) is None
+
+
+def _chain(root):
+    """dataset -> model -> evaluate, each writing a number derived from its input's."""
+    def stage(cell, folder, inputs):
+        base = sum(json.loads((p / "out.txt").read_text())["v"] for p in inputs.values()) if inputs else 1.0
+        atomic_write_text(folder / "out.txt", json.dumps({"v": base * 2.0 + cell.config["n"]}))
+        return {}
+
+    data = Cell("dataset", {"n": 1})
+    model = Cell("model", {"n": 2}, {"train": data.key})
+    ev = Cell("evaluate", {"n": 3}, {"model": model.key})
+    for c in (data, model, ev):
+        assert execute_cell(c, root, stage)["status"] == "done"
+    return (data, model, ev), stage
+
+
+def test_a_same_size_edit_is_caught_by_the_hash_and_healed_downstream(tmp_path):
+    (data, model, ev), stage = _chain(tmp_path)
+    store = CellStore(tmp_path)
+    good = (store.path(ev) / "out.txt").read_text()
+    art = store.path(data) / "out.txt"
+    art.write_text(art.read_text().replace("3.0", "9.0"))        # same size, other value
+    store = CellStore(tmp_path)                                  # a fresh reader (no cached hashes)
+    assert [store.status(c) for c in (data, model, ev)] == ["pending"] * 3     # downstream stale too
+    for c in (data, model, ev):                                  # the next run recomputes the chain
+        assert execute_cell(c, tmp_path, stage)["status"] == "done"
+    assert (store.path(ev) / "out.txt").read_text() == good
+    assert [store.status(c) for c in (data, model, ev)] == ["done"] * 3
+
+
+def test_an_edited_done_json_is_refused(tmp_path):
+    (data, model, ev), _ = _chain(tmp_path)
+    p = CellStore(tmp_path).path(model) / "done.json"
+    rec = json.loads(p.read_text())
+    rec["files"]["out.txt"]["sha256"] = "0" * 64                 # hide an edit by editing the hash too
+    p.write_text(json.dumps(rec))
+    store = CellStore(tmp_path)
+    assert [store.status(c) for c in (data, model, ev)] == ["done", "pending", "pending"]
+
+
+def test_a_recomputed_input_makes_its_consumers_stale(tmp_path):
+    (data, model, ev), stage = _chain(tmp_path)
+    import shutil
+
+    shutil.rmtree(CellStore(tmp_path).path(data))                # the input is recomputed (new done.json)
+    assert execute_cell(data, tmp_path, stage)["status"] == "done"
+    store = CellStore(tmp_path)
+    assert [store.status(c) for c in (data, model, ev)] == ["done", "pending", "pending"]
+
+
+def test_the_store_lock_admits_one_sweep(tmp_path):
+    import subprocess
+    import sys
+
+    import pytest
+
+    from icwm_mj.sweep.cells import StoreLocked
+
+    store = CellStore(tmp_path)
+    with store.lock():
+        with pytest.raises(StoreLocked, match="in use by a sweep"):   # same process, second handle
+            with CellStore(tmp_path).lock():
+                pass
+        other = subprocess.run([sys.executable, "-c", "import sys; from icwm_mj.sweep.cells import CellStore\n"
+                                f"with CellStore({str(tmp_path)!r}).lock(): sys.exit(0)"], capture_output=True,
+                               text=True)
+        assert other.returncode != 0 and "in use by a sweep (pid" in other.stderr
+    with CellStore(tmp_path).lock():                             # released
+        pass

@@ -38,3 +38,41 @@ def test_overrides_and_errors(tiny_profile_file, tmp_path):
         load_profile("give_way", "tiny", path=tiny_profile_file, overrides={"models": ["transformer"]})
     with pytest.raises(ProfileError, match="is for env"):
         load_profile("navigation", "tiny", path=tiny_profile_file)
+
+
+BAD = [  # (overrides, the key the one-line error names)
+    ({"sigmas": [-0.1]}, "sigmas"), ({"sigmas": [1.5]}, "sigmas"), ({"sigmas": ["low"]}, "sigmas"),
+    ({"sigmas": [float("nan")]}, "sigmas"), ({"sigmas": 0.5}, "sigmas"), ({"models": ["nope"]}, "models"),
+    ({"seeds": 0}, "seeds"), ({"seeds": True}, "seeds"), ({"replicates": 1.5}, "replicates"),
+    ({"lr": -1e-3}, "lr"), ({"lr": "fast"}, "lr"), ({"seed": -1}, "seed"), ({"eval_max_steps": -5}, "eval_max_steps"),
+    ({"discovery_max_transitions": -1}, "discovery_max_transitions"), ({"patience": -2}, "patience"),
+    ({"discovery": {"pc_alpah": 0.1}}, "discovery"), ({"model_config": {"widht": 3}}, "model_config"),
+    ({"model_config_by_model": {"awm": {"gate": "nope"}}}, "model_config"),
+    ({"epochs_by_model": {"cvae": 0}}, "epochs_by_model.cvae"), ({"epochs_by_model": {"gpt": 5}}, "epochs_by_model"),
+    ({"regimes": {"normal": {"transitions": -1500}}}, "regimes.normal.transitions"),
+    ({"regimes": {"normal": {"collect_profile": "huge"}}}, "regimes.normal.collect_profile"),
+    ({"regimes": {"normal": {"transitons": 10}}}, "regimes.normal"), ({"sigmass": [0.5]}, "unknown keys"),
+]
+
+
+@pytest.mark.parametrize("over,key", BAD, ids=[k for _, k in BAD])
+def test_every_bad_value_is_refused_naming_its_key(tiny_profile_file, over, key):
+    with pytest.raises(ProfileError) as err:
+        load_profile("give_way", "tiny", path=tiny_profile_file, overrides=over)
+    assert key in str(err.value) and "\n" not in str(err.value)
+
+
+def test_integer_fields_refuse_every_non_positive_or_non_integer(tiny_profile_file):
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    bad = st.one_of(st.integers(max_value=0), st.booleans(), st.floats(allow_nan=True), st.text(max_size=3))
+
+    @settings(max_examples=60, deadline=None)
+    @given(field=st.sampled_from(["seeds", "replicates", "batch", "eval_episodes", "epochs", "batch_size",
+                                  "truth_states"]), value=bad)
+    def check(field, value):
+        with pytest.raises(ProfileError, match=field):
+            load_profile("give_way", "tiny", path=tiny_profile_file, overrides={field: value})
+
+    check()

@@ -9,7 +9,7 @@ from icwm_mj.sweep.results import Results, _row, to_table
 SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
 
 
-def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r: 0.5 - 0.3 * s):
+def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r: 0.5 - 0.3 * s, linear=1.5):
     """Model rows over σ x replicates x models (K = 1): ``error(σ, rep, model)``, ``ratio(σ, model)``."""
     rows = []
     for rep in range(replicates):
@@ -23,7 +23,7 @@ def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r
                 base = dict(row_kind="model", obs="full", agents=2, regime="normal", replicate=rep, sigma=s, model=m,
                             eval_set="adversarial", dataset=ds, member=0, seed=0, graph_error=graph(s, rep))
                 rows.append(_row(**base, metric="delta_variance", value=error(s, rep, m)))
-                rows.append(_row(**base, metric="persistence_ratio", value=ratio(s, m), linear=1.5))
+                rows.append(_row(**base, metric="persistence_ratio", value=ratio(s, m), linear=linear))
     return Results.from_table(to_table(rows))
 
 
@@ -38,6 +38,9 @@ def test_c4_reads_a_trend_only_among_models_that_beat_persistence():
     # the same errors, but every model loses to s' = s: nothing is read
     lost = claim_c4(_table(falling, lambda s, m: 3.0), ["awm", "icwm"])
     assert lost["parts"] == {"a": "out of reach", "b": "out of reach"} and lost["verdict"] == "out of reach"
+    # below persistence but above the linear fit of the same data (0.5 vs 0.2): not read either
+    linear = claim_c4(_table(falling, lambda s, m: 0.5, replicates=6, linear=0.2), ["awm", "icwm"])
+    assert linear["parts"] == {"a": "out of reach", "b": "out of reach"}, linear["text"]
     assert "2 of 2 groups are out of reach" in lost["text"]
     rising = claim_c4(_table(lambda s, rep, m: 1.0 + s + 0.01 * rep, lambda s, m: 0.5), ["awm", "icwm"])
     assert rising["parts"]["a"] == "disagree"

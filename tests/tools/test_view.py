@@ -96,9 +96,18 @@ def test_a_port_in_use_is_a_clear_error(dataset, capsys):
     (["{data}", "--episode", "9", "--record", "{tmp}/x.viser"], "has 2 episode(s)"),
     (["{data}", "--model", "{tmp}"], "not a world-model checkpoint"),
     (["--density", "{data}", "--model", "{tmp}"], "not a grid probe"),
+    (["{data}", "--port", "70000"], "--port must be in 0..65535"),
+    (["{data}", "--port", "-1"], "--port must be in 0..65535"),
+    (["{tmp}/huge.viser"], "over the 536,870,912-byte limit"),
+    (["{tmp}/liar.viser"], "the header declares"),
 ])
 def test_bad_input_is_one_line_not_a_traceback(args, message, dataset, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
+    import zstandard
+
+    body = zstandard.ZstdCompressor().compress(b"\0" * 64)         # 64 real bytes
+    (tmp_path / "huge.viser").write_bytes((2 << 30).to_bytes(8, "little") + body)   # declares 2 GiB
+    (tmp_path / "liar.viser").write_bytes((1000).to_bytes(8, "little") + body)      # declares 1,000
     args = [a.format(data=dataset, tmp=tmp_path) for a in args]
     assert main(args) == 2
     err = capsys.readouterr().err
