@@ -92,3 +92,27 @@ def test_analyses_main_runs_on_the_finished_cells_only(analysed):
     text = (analysed / "give_way" / "tiny" / "analyses.md").read_text()
     assert "Structure vs error" in text and "Spatial error density" in text      # earlier sections kept
     assert len(list((analysed / "cells").glob("*/*/done.json"))) == n_cells      # no sweep cell was run
+
+
+def test_interventions_compare_each_zeta_with_uniform_at_the_same_budget(tmp_path):
+    """Smoke version of issue 29: a held-ζ regime beside uniform ζ, paired by dataset, with n."""
+    from experiments.run import main as run_main
+
+    args = ["--env", "give_way", "--profile", "tiny-active", "--profile-file", str(TINY), "--out", str(tmp_path),
+            "--no-progress", "--executor", "serial", "--analysis", "interventions"]
+    assert run_main(args) == 0
+    d = tmp_path / "give_way" / "tiny-active"
+    s = json.loads((d / "interventions.json").read_text())
+    assert s["reference"] == "normal" and s["regimes"]["held5"] == {"intervention": "held", "steps": 5}
+    dv = [r for r in s["table"] if r["quantity"] == "delta_variance"]
+    assert {(r["eval_set"], r["model"]) for r in dv} == {(e, m) for e in ("adversarial", "random")
+                                                          for m in ("awm", "icwm")}
+    assert all(r["n"] == 10 and r["ratio"] > 0 for r in dv)            # 2 σ x 5 replicates, paired
+    per = {r["quantity"]: r for r in s["table"] if r["model"] == "-"}
+    assert set(per) == {"graph_error", "coverage", "success"} and per["coverage"]["n"] == 10
+    assert 0 <= per["success"]["ours"] <= 1
+    report = (d / "report.md").read_text()
+    assert "Persistent random actions against uniform ζ" in report and "**Reading.**" in report
+    # held ζ is in the dataset's identity; the uniform regime's cells are the plain ones
+    rows = pq.read_table(d / "results.parquet").to_pylist()
+    assert {r["regime"] for r in rows if r["row_kind"] == "model"} == {"normal", "held5"}
