@@ -195,9 +195,11 @@ def _artifacts(d: Path) -> dict[str, dict[str, Any]]:
 StageFn = Callable[[Cell, Path, dict[str, Path]], dict[str, Any]]
 
 
-def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None = None) -> dict[str, Any]:
+def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None = None,
+                 node: str | None = None) -> dict[str, Any]:
     """Run ``cell`` in its folder under ``root`` unless already done; returns a status record
     ``{"key", "stage", "status": "done"|"cached"|"failed", "seconds", "error"?}``.
+    ``node`` (a Ray node id) goes into ``done.json`` beside the host, to tell cluster nodes apart.
 
     The stage function gets the cell, its folder and ``{role: folder of the input cell}`` and
     returns a JSON-serializable outputs dict; it writes its artifacts into the folder atomically.
@@ -228,7 +230,7 @@ def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None =
                 "seconds": seconds, "outputs": outputs or {}, "files": _artifacts(d), "versions": _versions(),
                 "inputs_done": {key: sha256_file(inputs[role] / "done.json") for role, key in cell.inputs.items()},
                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "host": platform.node(),
-                "tags": cell.tags, "cost_units": cell.config.get("_units")}
+                **({"node": node} if node else {}), "tags": cell.tags, "cost_units": cell.config.get("_units")}
         write_manifest(d / "done.json", done)
         return {"key": cell.key, "stage": cell.stage, "status": "done", "seconds": seconds}
     except Exception as err:  # noqa: BLE001 - a failing cell is recorded, the sweep goes on

@@ -62,8 +62,10 @@ def _run(cell: Cell, root: str) -> dict[str, Any]:
 
 
 def _ray_run(cell: Cell, root: str) -> dict[str, Any]:  # executed inside a Ray worker
+    import ray
+
     _init_worker()
-    return execute_cell(cell, root)
+    return execute_cell(cell, root, node=ray.get_runtime_context().get_node_id())
 
 
 class _Serial:

@@ -28,8 +28,9 @@ def analysed(tmp_path_factory):
 
 
 def test_every_analysis_writes_its_files_rows_and_section(analysed):
-    assert set(ANALYSES) == set(NAMES)
+    assert set(ANALYSES) == {*NAMES, "interventions"}
     d = analysed / "give_way" / "tiny"
+    assert not (d / "interventions.json").exists()     # one ζ regime on this grid: nothing to compare
     for name in NAMES:
         assert (d / f"{name}.json").exists() and (d / f"{name}.csv").exists()
         assert any(p.name.startswith(name) for p in (d / "figures").glob("*.png")), name

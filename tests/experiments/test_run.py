@@ -2,9 +2,13 @@
 
 import json
 import os
+import secrets
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -150,14 +154,65 @@ def test_local_pool_matches_serial(tiny_run, tiny_profile_file, tmp_path):
     assert a == b
 
 
-@pytest.mark.slow
-def test_ray_matches_local(tiny_run, tiny_profile_file, tmp_path):
-    pytest.importorskip("ray")
-    assert main(_args(tiny_profile_file, tmp_path, "--executor", "ray", "--workers", "2")) == 0
-    a, b = _table(tmp_path), _table(tiny_run)
-    assert len(a) == len(b) and a == b
-    vals = np.array([r["value"] for r in a if r["metric"] == "mse"])
-    assert np.all(np.isfinite(vals))
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _alive_nodes(ray, address: str, want: int, timeout: float = 60.0) -> list[str]:
+    """Connect as a client until ``want`` nodes are alive; their ids."""
+    ray.init(address=address, log_to_driver=False)
+    try:
+        t0 = time.time()
+        while True:
+            nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"]]
+            if len(nodes) >= want or time.time() - t0 > timeout:
+                return nodes
+            time.sleep(0.5)
+    finally:
+        ray.shutdown()
+
+
+def test_ray_two_node_cluster_matches_local(tiny_run, tiny_profile_file, tmp_path, monkeypatch):
+    """A head and a worker node started as separate processes (`ray start --head`, `ray start
+    --address`), one CPU each; the sweep runs on them through --executor ray --address with a shared
+    --out, its table equals the local run's, both nodes ran cells, and the nodes are stopped."""
+    ray = pytest.importorskip("ray")      # `make test` installs the [ray] extra, so CI runs this
+    temp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))     # short: Ray's socket paths are < 108 chars
+    address = f"127.0.0.1:{_free_port()}"
+    (temp / "token").write_text(secrets.token_hex(32))          # Ray's token authentication (on by default)
+    for k, v in (("RAY_AUTH_TOKEN_PATH", str(temp / "token")), ("RAY_USAGE_STATS_ENABLED", "0")):
+        monkeypatch.setenv(k, v)                                 # for the nodes and this client
+    env = dict(os.environ)
+    ray_cli = str(Path(sys.executable).with_name("ray"))
+    common = ["--num-cpus", "1", "--block", "--disable-usage-stats"]
+    nodes: list[subprocess.Popen] = []
+
+    def start(*args: str) -> None:
+        nodes.append(subprocess.Popen([ray_cli, "start", *args, *common], env=env, start_new_session=True,
+                                      stdout=(temp / f"node{len(nodes)}.log").open("w"), stderr=subprocess.STDOUT))
+    try:
+        start("--head", "--port", address.split(":")[1], "--include-dashboard", "false", "--temp-dir", str(temp))
+        assert len(_alive_nodes(ray, address, 1)) == 1
+        start("--address", address)
+        ids = _alive_nodes(ray, address, 2)
+        assert len(ids) == 2, ids
+        assert main(_args(tiny_profile_file, tmp_path, "--executor", "ray", "--address", address,
+                          "--workers", "2")) == 0
+        a, b = _table(tmp_path), _table(tiny_run)
+        assert len(a) == len(b) and a == b
+        assert np.all(np.isfinite([r["value"] for r in a if r["metric"] == "mse"]))
+        ran_on = {json.loads(p.read_text()).get("node") for p in tmp_path.glob("cells/*/*/done.json")}
+        assert ran_on == set(ids), (ran_on, ids)                 # every cell on a node, and both nodes used
+    finally:
+        for p in reversed(nodes):                                # --block: SIGTERM stops the node's processes
+            os.killpg(p.pid, signal.SIGTERM)
+            p.wait(timeout=60)
+        time.sleep(1)
+        left = subprocess.run(["pgrep", "-f", str(temp)], capture_output=True, text=True).stdout.split()
+        shutil.rmtree(temp, ignore_errors=True)
+    assert not left, f"ray processes left running: {left}"
 
 
 def test_unknown_analysis_is_refused_before_any_cell_runs(tiny_profile_file, tmp_path):
@@ -169,7 +224,7 @@ def test_unknown_analysis_is_refused_before_any_cell_runs(tiny_profile_file, tmp
         assert not (tmp_path / "out").exists()          # nothing written
 
 
-def test_bad_env_and_missing_ray_are_one_line_and_write_nothing(tiny_profile_file, tmp_path, capsys):
+def test_bad_env_and_missing_ray_are_one_line_and_write_nothing(tiny_profile_file, tmp_path, capsys, monkeypatch):
     from experiments.analyses import main as analyses_main
 
     with pytest.raises(SystemExit) as exit_run:          # argparse's choices: usage and exit 2
@@ -179,12 +234,10 @@ def test_bad_env_and_missing_ray_are_one_line_and_write_nothing(tiny_profile_fil
     assert analyses_main(["--env", "nope", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope" in err[0]
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        assert main(_args(tiny_profile_file, tmp_path / "c", "--executor", "ray")) == 2
-        assert capsys.readouterr().err.strip().splitlines() == [
-            "experiments.run: --executor ray needs Ray: pip install -e '.[ray]'"]
+    monkeypatch.setitem(sys.modules, "ray", None)        # Ray absent: `import ray` raises ImportError
+    assert main(_args(tiny_profile_file, tmp_path / "c", "--executor", "ray")) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "experiments.run: --executor ray needs Ray: pip install -e '.[ray]'"]
     assert not any((tmp_path / d).exists() for d in "abc")
 
 
