@@ -40,6 +40,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="another profile TOML instead of experiments/profiles/ENV.toml")
     ap.add_argument("--agents", type=int, nargs="+", default=None, help="restrict agent counts (navigation: 2 3 4)")
     ap.add_argument("--obs", nargs="+", default=None, help="restrict observation modes")
+    ap.add_argument("--regime", nargs="+", default=None, help="restrict collection regimes (e.g. normal)")
     ap.add_argument("--executor", default="local", choices=("local", "ray", "serial"))
     ap.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
@@ -153,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides["agents"] = args.agents
     if args.obs:
         overrides["obs"] = args.obs
+    if args.regime:
+        overrides["use_regimes"] = args.regime
     from icwm_mj.sweep.profile import ProfileError
 
     try:
@@ -161,10 +164,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments.run: {err}", file=sys.stderr)
         return 2
     root = Path(args.out).resolve()
-    out_dir = root / args.env / args.profile
+    from icwm_mj.sweep.assemble import slice_name
+
+    slice_ = slice_name({"agents": args.agents, "obs": args.obs, "regime": args.regime})
+    # a slice (--agents / --obs / --regime) keeps its outputs apart; the experts stay pinned per profile
+    out_dir = root / args.env / args.profile / ("slices/" + slice_ if slice_ else "")
     store = CellStore(root)
     t_plan = time.time()
-    pins_path = out_dir / "experts.json"
+    pins_path = root / args.env / args.profile / "experts.json"
     pins = {} if args.refresh_experts or not pins_path.exists() else json.loads(pins_path.read_text())
     experts = {tuple(k.split("|")[:1]) + (int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
     plan = build_plan(profile, experts=experts)
@@ -249,6 +256,7 @@ def _lookup(args, plan, store) -> int:
 
 def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -> int:
     """Results table, analyses, figures and report from the finished cells."""
+    from icwm_mj.sweep import load_profile
     from icwm_mj.sweep.results import build_rows, write_results
 
     log_path = out_dir / "runs.jsonl"
@@ -292,6 +300,11 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
                            "failed": len(summary.failed), "skipped": len(summary.skipped)})
     from icwm_mj.sweep.report import write_report
 
+    if out_dir.parent.name == "slices":               # what `python -m experiments.assemble` reads
+        from icwm_mj.sweep.assemble import write_slice_record
+
+        write_slice_record(out_dir, plan=plan, store=store, runs=invocations(_runs_log(log_path), store, plan),
+                           command=command, whole=load_profile(args.env, args.profile, path=args.profile_file))
     report = write_report(out_dir / "report.md", plan=plan, store=store, results_path=pq_path, figures=figures,
                           runs=invocations(_runs_log(log_path), store, plan), command=command,
                           extra_sections=ctx.report_sections if ctx else ())

@@ -1,0 +1,64 @@
+"""experiments.assemble: a grid run as slices and assembled equals the grid run whole."""
+
+import json
+import re
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from experiments.assemble import main as assemble
+from experiments.run import main as run
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = REPO / "tests" / "sweep" / "tiny_give_way.toml"
+
+
+def _run(out, *extra):
+    return run(["--env", "give_way", "--profile", "tiny-slices", "--profile-file", str(TINY), "--out", str(out),
+                "--no-progress", "--executor", "serial", *extra])
+
+
+def _rows(path):
+    return sorted(json.dumps(r, sort_keys=True, default=str) for r in pq.read_table(path).to_pylist())
+
+
+@pytest.fixture(scope="module")
+def sliced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    for obs in ("full", "noisy"):
+        assert _run(out, "--obs", obs) == 0
+    assert _run(out, "--report-only") == 0          # the whole grid, read from the same store
+    return out
+
+
+def test_slices_assemble_to_the_whole_grid(sliced, tmp_path):
+    base = sliced / "give_way" / "tiny-slices"
+    slices = sorted((base / "slices").iterdir())
+    assert [p.name for p in slices] == ["obs=full", "obs=noisy"]
+    rec = json.loads((slices[1] / "slice.json").read_text())
+    assert rec["blocks"] == [[2, "noisy", "normal"]] and rec["grid"] == [[2, "full", "normal"], [2, "noisy", "normal"]]
+    assert rec["done"] == rec["cells"] > 0
+    assert assemble(["--env", "give_way", "--slices", *map(str, slices), "--out", str(tmp_path / "a")]) == 0
+    whole, parts = _rows(base / "results.parquet"), _rows(tmp_path / "a" / "results.parquet")
+    assert len(parts) == len(whole) > 100 and parts == whole
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "the whole grid" in report and "every slice ran at commit" in report
+    links = re.findall(r"\[report\]\(([^)]+)\)", report)
+    assert len(links) == 2 and all((tmp_path / "a" / link).is_file() for link in links)
+    assert any((tmp_path / "a" / "figures").glob("*.png"))
+
+
+def test_a_partial_assembly_names_what_is_missing_and_bad_slices_are_refused(sliced, tmp_path, capsys):
+    slices = sorted((sliced / "give_way" / "tiny-slices" / "slices").iterdir())
+    assert assemble(["--env", "give_way", "--slices", str(slices[0]), "--out", str(tmp_path / "one")]) == 0
+    assert "**missing: 2 agents/noisy/normal**" in (tmp_path / "one" / "report.md").read_text()
+    capsys.readouterr()
+    for argv, message in (([str(slices[0]), str(slices[0])], "is in both"),
+                          ([str(tmp_path)], "is not a slice folder"),
+                          ([str(slices[0])], "not 'navigation'")):
+        env = "navigation" if message.startswith("not") else "give_way"
+        assert assemble(["--env", env, "--slices", *argv, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "x").exists()
