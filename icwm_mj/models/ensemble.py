@@ -56,12 +56,29 @@ class GroupedMLP(nn.Module):
         super().__init__()
         self.layers = nn.ModuleList(GroupedLinear(generators, m, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
+    def forward(self, x: torch.Tensor, gate: torch.Tensor | None = None) -> torch.Tensor:
+        """``x``: ``(G, B, in)``; or, with a per-output ``gate`` ``(in, m)``, each member's inputs
+        ``(K, B, in)``, shared by its m groups, group j seeing ``x ⊙ gate[:, j]``. The gate is folded
+        into the first layer's weights (``(x ⊙ γ_j) W_j = x (diag(γ_j) W_j)``), so the first layer is one
+        ``(B, in) × (in, m·h)`` matmul per member instead of m gated copies of the input."""
+        start = 0
+        if gate is not None:
+            x, start = torch.relu(self._gated_first(x, gate)), 1
+        for i, layer in enumerate(self.layers[start:], start):
             x = layer(x)
             if i < len(self.layers) - 1:
                 x = torch.relu(x)
         return x
+
+    def _gated_first(self, x: torch.Tensor, gate: torch.Tensor) -> torch.Tensor:
+        first = self.layers[0]
+        (k, b, d_in), m = x.shape, gate.shape[1]
+        h = first.weight.shape[-1]
+        w = first.weight.view(k, m, d_in, h) * gate.T.reshape(1, m, d_in, 1)
+        w = w.permute(0, 2, 1, 3).reshape(k, d_in, m * h)
+        bias = first.bias.view(k, m, 1, h).permute(0, 2, 1, 3).reshape(k, 1, m * h)
+        y = torch.baddbmm(bias, x, w)                                   # (K, B, m * h)
+        return y.view(k, b, m, h).permute(0, 2, 1, 3).reshape(k * m, b, h)
 
 
 class GroupedLSTMCell(nn.Module):

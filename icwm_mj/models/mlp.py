@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from icwm_mj.models.base import WorldModel
-from icwm_mj.models.ensemble import GroupedMLP, from_groups, to_groups
+from icwm_mj.models.ensemble import GroupedMLP, from_groups
 from icwm_mj.models.gates import apply_gate, is_matrix, output_groups
 
 
@@ -36,8 +36,9 @@ class MLPCore(nn.Module):
         self.mlp = GroupedMLP(generators, self.m, [d_in] + [hidden] * n_layers + [out])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = to_groups(apply_gate(x, self.gate), self.m)
-        return from_groups(self.mlp(x), self.n_members, self.m)
+        if self.m > 1:                      # matrix gate: folded into the first layer (GroupedMLP.forward)
+            return from_groups(self.mlp(x, gate=self.gate), self.n_members, self.m)
+        return self.mlp(apply_gate(x, self.gate))
 
 
 class _MLPWorldModel(WorldModel):
