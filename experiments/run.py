@@ -54,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--report-only", action="store_true",
                     help="write the table, figures and report from the cells done so far; run nothing "
                          "(safe while another invocation is still running)")
-    ap.add_argument("--analysis", default=None, help="NAME or 'all': run experiments.analyses.ANALYSES after the sweep")
+    ap.add_argument("--analysis", default=None, help="NAME or 'all': run icwm_mj.analyses.ANALYSES after the sweep")
     ap.add_argument("--analysis-replicates", nargs="+", default=None,
                     help="the analyses use the models of the first N replicates of each cell (default: all); "
                          "NAME=N for one analysis, e.g. 2 error-density=1")
@@ -260,22 +260,21 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     rows = build_rows(plan, store)
     ctx = None
     if args.analysis:
-        from experiments import analyses
-        from experiments.analyses import ANALYSES
+        import dataclasses
+
+        from experiments.analyses import ANALYSES, options, replicate_limits
         from icwm_mj.sweep.context import SweepContext
 
-        limits = analyses.replicate_limits(args.analysis_replicates)
-        if args.ablation_sigmas:
-            analyses.ABLATION_SIGMAS = tuple(args.ablation_sigmas)
+        limits = replicate_limits(args.analysis_replicates)
+        opts = options(ablation_sigmas=args.ablation_sigmas)
 
         ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
         names = list(ANALYSES) if args.analysis == "all" else [args.analysis]
         for name in names:                            # names were checked in main, before the sweep
             t0 = time.time()
-            analyses.ANALYSIS_REPLICATES = limits.get(name, limits.get(None))
             print(f"[run] analysis {name} ...")
             try:
-                ANALYSES[name](ctx)
+                ANALYSES[name](ctx, dataclasses.replace(opts, replicates=limits.get(name, limits.get(None))))
                 print(f"[run] analysis {name}: {time.time() - t0:.0f} s")
             except Exception as err:  # noqa: BLE001 - one failing analysis does not lose the others
                 import traceback

@@ -52,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--density", nargs="+", type=Path, metavar="PROBE.arrow",
                    help="error-density replay over these grid-probe datasets (one per pinned agent)")
     p.add_argument("--maps", action="append", default=[], metavar="[SIGMA=]FOLDER",
-                   help="with --density: an error-map cell of experiments.analyses (maps.npz), repeatable")
+                   help="with --density: an error-map cell of the analyses (maps.npz), repeatable")
     p.add_argument("--gallery", type=Path, metavar="DIR",
                    help="write the README pictures (a two_door episode, a give_way error density) to DIR")
     p.add_argument("--permutations", type=int, default=200,

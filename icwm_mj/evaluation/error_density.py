@@ -22,7 +22,9 @@ dataset's manifest.
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -299,6 +301,57 @@ def merged_cells(maps: Sequence[ErrorMap], values: str = "err") -> tuple[np.ndar
     return cents, vals, flagged
 
 
-__all__ = ["DYNAMIC_TAGS", "ErrorMap", "ProbeGrid", "ZoneStatistics", "agent_dims", "cell_errors",
-           "dynamic_dims", "error_map", "flag_cells", "give_way_regions", "interaction_zone",
-           "merged_cells", "summarize_maps", "zone_statistics"]
+# ---- the maps file of an analysis' error-map cell -----------------------------------------------
+MAPS_FILE = "maps.npz"
+"""File name of the maps in an error-map cell's folder (written by :func:`save_maps`)."""
+
+
+def save_maps(path: Path, sigma: np.ndarray, maps: Mapping[str, Sequence[ErrorMap]]) -> None:
+    """Write ``{"model" | "persistence" | "linear": [ErrorMap per pinned dataset]}`` and the training
+    targets' std ``sigma (d,)`` to ``path`` (npz, atomically); the maps of dataset ``k`` share one grid."""
+    from icwm_mj.io import atomic_write_bytes
+
+    arrays: dict[str, np.ndarray] = {"sigma": sigma}
+    n = len(next(iter(maps.values()))) if maps else 0
+    for k in range(n):
+        grid = next(iter(maps.values()))[k].grid
+        arrays[f"pin/{k}"] = grid.pin_position
+        arrays[f"meta/{k}"] = np.array([grid.resolution, grid.per_cell, grid.pinned, grid.sweep,
+                                        *grid.grid_shape], dtype=np.float64)
+        for who, per in maps.items():
+            em = per[k]
+            arrays[f"{who}/{k}/centres"] = em.grid.centres
+            arrays[f"{who}/{k}/cells"] = em.grid.cells
+            for fld in ("err", "err_pos", "err_vel", "zone"):
+                arrays[f"{who}/{k}/{fld}"] = np.asarray(getattr(em, fld))
+            if em.p_values is not None:
+                arrays[f"{who}/{k}/p_values"] = em.p_values
+                arrays[f"{who}/{k}/flagged"] = em.flagged
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_maps(folder: Path) -> dict[str, list[ErrorMap]]:
+    """``{"model" | "persistence" | "linear": [ErrorMap per pinned dataset]}`` of a map cell's folder
+    (its :data:`MAPS_FILE`, written by :func:`save_maps`)."""
+    z = np.load(Path(folder) / MAPS_FILE, allow_pickle=False)
+    out: dict[str, list[ErrorMap]] = {}
+    k = 0
+    while f"pin/{k}" in z:
+        res, per, pinned, sweep, ny, nx = z[f"meta/{k}"]
+        for who in ("model", "persistence", "linear"):
+            grid = ProbeGrid(z[f"{who}/{k}/centres"], z[f"{who}/{k}/cells"], (int(ny), int(nx)), float(res),
+                             int(per), int(pinned), int(sweep), z[f"pin/{k}"])
+            pv = z[f"{who}/{k}/p_values"] if f"{who}/{k}/p_values" in z else None
+            fl = z[f"{who}/{k}/flagged"].astype(bool) if f"{who}/{k}/flagged" in z else None
+            out.setdefault(who, []).append(ErrorMap(grid, z[f"{who}/{k}/err"], z[f"{who}/{k}/err_pos"],
+                                                    z[f"{who}/{k}/err_vel"], z[f"{who}/{k}/zone"].astype(bool),
+                                                    pv, fl))
+        k += 1
+    return out
+
+
+__all__ = ["DYNAMIC_TAGS", "MAPS_FILE", "ErrorMap", "ProbeGrid", "ZoneStatistics", "agent_dims", "cell_errors",
+           "dynamic_dims", "error_map", "flag_cells", "give_way_regions", "interaction_zone", "load_maps",
+           "merged_cells", "save_maps", "summarize_maps", "zone_statistics"]

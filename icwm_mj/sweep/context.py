@@ -1,7 +1,7 @@
 """What an analysis gets: :class:`SweepContext`, the finished sweep of one env and profile.
 
 ``python -m experiments.run --env ENV --profile P --analysis NAME|all`` runs the sweep (or finds it
-done), then calls ``experiments.analyses.ANALYSES[NAME](ctx)`` with a :class:`SweepContext`. An
+done), then calls ``icwm_mj.analyses.ANALYSES[NAME](ctx, opts)`` with a :class:`SweepContext`. An
 analysis reads the frozen artifacts through the accessors below (never by path guessing) and does
 its own work in *analysis cells*: content-addressed, cached, resumable exactly like the sweep's own
 cells, so re-running an analysis only computes what is missing.

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from icwm_mj.evaluation.paper import PAPER
 from icwm_mj.sweep.cells import CellStore
 from icwm_mj.sweep.plan import Plan
 from icwm_mj.sweep.results import Results
@@ -105,14 +106,6 @@ def stage_times(plan: Plan, store: CellStore) -> dict[str, dict[str, float]]:
 
 
 # ---------------------------------------------------------------------- claims
-PAPER = {   # the paper's stated numbers for Fig. 3 and the claims (main text Q(i)-(iii), app. structure-correlation)
-    "c3_rho": -0.75,          # Spearman(σ, graph structural error), pooled over every env
-    "c4_rho": -0.48,          # Spearman(σ, OOD error of the world model)
-    "fig3d_rho": 0.62,        # pooled within-cell Spearman(graph error, adversarial error), main text
-    "c5_before": 0.59,        # within-cell ρ(graph error, adversarial error), graph-using models
-    "c5_awm": 0.69,           # the same for AWM (the placebo: it never sees the graph)
-    "c5_after": -0.01,        # after conditioning on σ
-}
 TRUTHS = (("typical", "normalized_spectral"), ("definite", "normalized_spectral_definite"),
           ("possible", "normalized_spectral_possible"), ("stratified", "normalized_spectral_stratified"))
 """The readings of the ground truth C3 is scored against: edges acting in ≥ half of the states (typical),

@@ -10,7 +10,7 @@ flagged by any) and summarized as the paper's table does
 
 Two sources of maps: computed here from world-model checkpoints and the probe datasets
 (:func:`maps_from_models`, ``tools.view --density PROBES --model SIGMA=DIR``), or read from the
-analyses' map cells (``maps.npz`` of ``experiments.analyses``; ``--maps SIGMA=FOLDER``).
+analyses' map cells (``maps.npz`` of :mod:`icwm_mj.analyses.maps`; ``--maps SIGMA=FOLDER``).
 
 :func:`record_density` draws the scene (walls, closed doors), the pinned agents (magenta), the
 zone's outline (dashed cyan), one heat image per σ (a colour per cell on a log scale shared by all
@@ -109,16 +109,14 @@ def maps_from_models(probes: Sequence, models: Sequence, *, flag: bool = True, q
 
 def maps_from_analyses(specs: Sequence[str]) -> list[DensityMap]:
     """Maps read from the analyses' map cells: ``[SIGMA=]FOLDER`` holding ``maps.npz``."""
-    try:
-        from experiments.analyses import load_maps
-    except ImportError as exc:
-        raise ViewError(f"--maps needs experiments.analyses (the analyses' map cells): {exc}") from exc
+    from icwm_mj.evaluation import error_density as ed
+
     out = []
     for spec in specs:
         label, folder = _split_spec(spec)
-        if not (folder / "maps.npz").exists():
-            raise ViewError(f"{folder}: no maps.npz (not an error-map cell of experiments.analyses)")
-        maps = load_maps(folder).get("model")
+        if not (folder / ed.MAPS_FILE).exists():
+            raise ViewError(f"{folder}: no {ed.MAPS_FILE} (not an error-map cell of the analyses)")
+        maps = ed.load_maps(folder).get("model")
         if not maps:
             raise ViewError(f"{folder}/maps.npz: holds no model maps")
         out.append(merge_maps(label or folder.name, maps))

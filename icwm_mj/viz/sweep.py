@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from icwm_mj.sweep.report import PAPER  # noqa: E402
+from icwm_mj.evaluation.paper import PAPER  # noqa: E402
 from icwm_mj.sweep.results import Results  # noqa: E402
 from icwm_mj.sweep.stats import common_cause  # noqa: E402
 

@@ -117,3 +117,14 @@ def test_interventions_compare_each_zeta_with_uniform_at_the_same_budget(tmp_pat
     # held ζ is in the dataset's identity; the uniform regime's cells are the plain ones
     rows = pq.read_table(d / "results.parquet").to_pylist()
     assert {r["regime"] for r in rows if r["row_kind"] == "model"} == {"normal", "held5"}
+
+
+def test_the_cli_flags_become_explicit_options_not_globals():
+    from experiments.analyses import options
+    from icwm_mj.analyses import DEFAULT_OPTIONS, SECTIONS
+
+    assert set(SECTIONS) == set(ANALYSES)                               # every analysis has its report section
+    assert options() == DEFAULT_OPTIONS and options(ablation_sigmas=[]) == DEFAULT_OPTIONS
+    o = options(ablation_sigmas=[0.5], matrix_sigmas=[], uncertainty_sigmas=[0.99])
+    assert (o.ablation_sigmas, o.matrix_sigmas, o.uncertainty_sigmas) == ((0.5,), (), (0.99,))
+    assert DEFAULT_OPTIONS.matrix_sigmas == (0.01, 0.5, 0.99) and DEFAULT_OPTIONS.replicates is None

@@ -120,4 +120,4 @@ def test_density_from_the_command_line(give_way, tmp_path, capsys):
     assert {m["name"] for _, m in rec["messages"] if m["type"] == "ImageMessage"} == {"/heat/0", "/heat/1"}
     assert main(["--density", *map(str, paths), "--maps", str(tmp_path), "--record", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "maps.npz" in err or "needs experiments.analyses" in err
+    assert "maps.npz" in err
