@@ -10,7 +10,7 @@ Every written layout is loaded into its simulator (``icwm_mj.envs.make(env, layo
 stepped once before anything is written, so what lands on disk is known to load. Next to the
 three files goes ``{stem}.json``, a self-hashed manifest (``icwm_mj.io``) with each file's sha256 and
 the layout hash. A malformed or impossible spec exits with status 2 and a one-line message naming the
-offending field (the validator's rules: README, "Layout specs").
+offending field (the validator's rules: docs/layouts.md).
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ from icwm_mj.settings import SETTINGS, settings_for
 TRANSITIONS = ("bounded", "wrap")
 DOOR_COLORS = ("red", "blue")
 
-# The spec language's limits (README "Layout specs"); each env's agent range and the fields it uses
+# The spec language's limits (docs/layouts.md); each env's agent range and the fields it uses
 # are its record's ``SceneRules`` (icwm_mj.settings), which ``icwm_mj.envs.make`` checks too.
 MAX_COORD = 1000.0           # |x|, |y| of every corner and goal (m)
 MIN_RADIUS, MAX_RADIUS = 1e-3, 10.0
