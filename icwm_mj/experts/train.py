@@ -40,7 +40,7 @@ checkpoint; ``--out assets/experts/<tag>`` trains or resumes the one :func:`load
 
 Rewards: the env's own reward is what is logged and evaluated. Training adds the potential-based
 shaping ``SHAPING[MappoConfig.shaping]`` of :mod:`icwm_mj.envs.shaping` (default: the env's
-``EnvSettings.shaping``). The curve ``reward.png`` is drawn by :func:`icwm_mj.viz.training.plot_training`.
+``EnvSettings.shaping``). The curve ``reward.png`` is drawn by :func:`icwm_mj.experts.plot.plot_training`.
 """
 
 from __future__ import annotations
@@ -75,10 +75,10 @@ from icwm_mj.experts.mappo import (
     build_critic,
     policy_bytes,
 )
+from icwm_mj.experts.plot import plot_training
 from icwm_mj.experts.score import evaluate_expert
 from icwm_mj.io import atomic_write_bytes, atomic_write_text, sha256_file, write_manifest
 from icwm_mj.settings import MappoConfig, check_args, settings_for
-from icwm_mj.viz.training import plot_training
 
 RUNS = Path("runs/experts")   # the default --out root: assets/experts holds the shipped checkpoints
 SELECT_SEED = 10_000       # seeds of the periodic selection evaluations

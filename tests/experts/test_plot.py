@@ -1,8 +1,8 @@
-"""The MAPPO training curve (icwm_mj.viz.training)."""
+"""The MAPPO training curve (icwm_mj.experts.plot)."""
 
 from __future__ import annotations
 
-from icwm_mj.viz.training import plot_training
+from icwm_mj.experts.plot import plot_training
 
 
 def test_plot_training_writes_a_png(tmp_path):

@@ -1,4 +1,5 @@
-"""The training curve of a MAPPO run (``reward.png`` in the run folder of ``icwm_mj.experts.train``)."""
+"""The training curve of a MAPPO run (``reward.png`` in the run folder of ``icwm_mj.experts.train``), drawn
+beside the trainer (matplotlib, Agg)."""
 
 from __future__ import annotations
 
