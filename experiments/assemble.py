@@ -1,5 +1,10 @@
 """An env's report from its committed slices: ``python -m experiments.assemble --env navigation
---slices results/navigation/slices/* --out results/navigation`` (see icwm_mj.sweep.assemble)."""
+--slices results/navigation/slices/* --out results/navigation``.
+
+Reads only the slice folders (no cell store): concatenates their ``results.parquet``, draws the
+figures, tests the claims on the pooled rows and writes a report that says which slices it holds,
+which of the grid's (agents, obs, regime) blocks are still missing, and whether the slices ran at
+different code versions (icwm_mj.sweep.slices)."""
 
 from __future__ import annotations
 
@@ -9,6 +14,72 @@ import sys
 from pathlib import Path
 
 
+def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
+    """Write ``out/results.parquet|csv``, ``out/figures/`` and ``out/report.md``; returns the report."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from icwm_mj.io import atomic_write_text
+    from icwm_mj.sweep.report import baseline_section, claim_c3, claim_c4, claim_c5, coverage_section, uniform_tables
+    from icwm_mj.sweep.results import Results, write_results
+    from icwm_mj.sweep.slices import read_slices
+    from icwm_mj.viz.sweep import all_figures
+
+    slices = read_slices(folders, env)
+    first = slices[0][1]
+    table = pa.concat_tables([pq.read_table(d / "results.parquet") for d, _ in slices], promote_options="default")
+    out = Path(out)
+    pq_path, _ = write_results(table.to_pylist(), out)
+    figures = all_figures(pq_path, out / "figures")
+    r = Results.read(pq_path)
+    grid = [tuple(b) for b in first["grid"]]
+    held = {tuple(b) for _, rec in slices for b in rec["blocks"]}
+    missing = [b for b in grid if b not in held]
+    commits = sorted({rec["commit"] for _, rec in slices})
+    models = list(dict.fromkeys(m for _, rec in slices for m in rec["models"]))
+    lines = [f"# {env} — profile `{first['profile']}`, assembled from {len(slices)} slice(s)", "",
+             f"Command: `{command}`  ",
+             f"Grid: {len(grid)} blocks (agents × obs × regime); these slices hold {len(grid) - len(missing)}"
+             + (f"; **missing: {', '.join(f'{a} agents/{o}/{g}' for a, o, g in missing)}** — the claims below use "
+                "only the blocks held." if missing else "; the whole grid."), "",
+             ("Code: every slice ran at commit `" + commits[0] + "`." if len(commits) == 1 else
+              f"**Code: the slices ran at {len(commits)} different commits** ({', '.join(f'`{c}`' for c in commits)};"
+              " see the table): numbers of different slices come from different code versions."), "",
+             "| slice | blocks | cells done | core-min | wall min | commit | written (UTC) | report |",
+             "|---|---|---|---|---|---|---|---|"]
+    for d, rec in slices:
+        blocks = "; ".join(f"{a}/{o}/{g}" for a, o, g in rec["blocks"])
+        lines.append(f"| {rec['slice']} | {blocks} | {rec['done']} of {rec['cells']} | {rec['core_minutes']} | "
+                     f"{rec['wall_minutes']} | `{rec['commit']}` | {rec['written_at']} | "
+                     f"[report]({_rel(d / 'report.md', out)}) |")
+    claims = [("C3 — graph error falls with σ", claim_c3(r)),
+              ("C4 — adversarial error falls with σ; ICWM / R-ICWM lowest at high σ",
+               claim_c4(r, models)),
+              ("C5 — the graph–error association is σ's common cause", claim_c5(r))]
+    lines += ["", "## Claims", "", "| claim | verdict |", "|---|---|"]
+    lines += [f"| {t} | **{c['verdict']}** |" for t, c in claims]
+    for t, c in claims:
+        lines += ["", f"### {t}", "", c["text"], "", f"Verdict: **{c['verdict']}**."]
+    lines += ["", "## Baselines", "", baseline_section(r), "", "## Coverage", "", coverage_section(r)]
+    for d, rec in slices:                            # each slice's analyses, as that slice's run wrote them
+        for md in sorted(d.glob("*.md")):
+            if md.name in ("report.md", "NOTES.md", "README.md"):
+                continue
+            body = md.read_text().replace("\n## ", "\n### ")
+            body = body[3:] if body.startswith("## ") else body
+            lines += ["", f"## Slice {rec['slice']}: {body.strip()}"]
+    lines += ["", "## Figures", ""]
+    lines += [f"![{name}](figures/{Path(fp).name})" for name, paths in figures.items() for fp in paths]
+    lines += ["", "Every number and figure here is read from `results.parquet` (the slices' tables, concatenated).", ""]
+    return atomic_write_text(out / "report.md", uniform_tables("\n".join(lines)))
+
+
+def _rel(path: Path, start: Path) -> str:
+    import os
+
+    return os.path.relpath(path.resolve(), start.resolve())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.assemble", description=__doc__)
     ap.add_argument("--env", required=True, choices=("navigation", "give_way", "two_door"))
@@ -16,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="slice folders (OUT/ENV/PROFILE/slices/NAME, or their committed copies)")
     ap.add_argument("--out", required=True, type=Path, help="where results.parquet, figures/ and report.md go")
     args = ap.parse_args(argv)
-    from icwm_mj.sweep.assemble import AssembleError, assemble
+    from icwm_mj.sweep.slices import AssembleError
 
     command = "python -m experiments.assemble " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))

@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"experiments.run: {err}", file=sys.stderr)
         return 2
     root = Path(args.out).resolve()
-    from icwm_mj.sweep.assemble import slice_name
+    from icwm_mj.sweep.slices import slice_name
 
     slice_ = slice_name({"agents": args.agents, "obs": args.obs, "regime": args.regime})
     # a slice (--agents / --obs / --regime) keeps its outputs apart; the experts stay pinned per profile
@@ -300,7 +300,7 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     from icwm_mj.sweep.report import write_report
 
     if out_dir.parent.name == "slices":               # what `python -m experiments.assemble` reads
-        from icwm_mj.sweep.assemble import write_slice_record
+        from icwm_mj.sweep.slices import write_slice_record
 
         write_slice_record(out_dir, plan=plan, store=store, runs=invocations(_runs_log(log_path), store, plan),
                            command=command, whole=load_profile(args.env, args.profile, path=args.profile_file))

@@ -1,0 +1,73 @@
+"""Slices of a sweep: a paper grid too long for one sitting runs in parts.
+
+Each ``experiments.run --agents 3 --obs full`` (``--regime``...) writes its outputs to
+``OUT/ENV/PROFILE/slices/NAME/`` with a ``slice.json`` saying which (agents, obs, regime) blocks of
+the grid it holds, at which commit, when and how long it ran; ``experiments.assemble`` reads them
+back (:func:`read_slices`) to build the whole-grid report.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+SLICE_FILE = "slice.json"
+FILTERS = ("agents", "obs", "regime")
+
+
+class AssembleError(ValueError):
+    """A folder that is not a slice, or slices that do not belong together (names the field)."""
+
+
+def slice_name(filters: dict[str, list | None]) -> str | None:
+    """``agents=3,obs=full`` from the CLI filters (None where nothing is restricted)."""
+    parts = [f"{k}={'+'.join(map(str, v))}" for k, v in filters.items() if v]
+    return ",".join(parts) or None
+
+
+def _blocks(p) -> list[list]:
+    return [[a, o, g.name] for a in p.agents for o in p.obs for g in p.regimes]
+
+
+def write_slice_record(out_dir: Path, *, plan, store, runs: list[dict], command: str, whole) -> Path:
+    """``out_dir/slice.json``: the slice's (agents, obs, regime) blocks and those of the ``whole``
+    profile it is cut from, its cells done, commit and wall time."""
+    from icwm_mj.io import atomic_write_text
+    from icwm_mj.sweep.report import _git_commit, stage_times
+
+    p = plan.profile
+    times = stage_times(plan, store)
+    rec = {"env": p.env, "profile": p.name, "slice": out_dir.name,
+           "blocks": _blocks(p), "grid": _blocks(whole), "models": list(p.models),
+           "cells": sum(t["cells"] for t in times.values()), "done": sum(t["done"] for t in times.values()),
+           "core_minutes": round(sum(t["seconds"] for t in times.values()) / 60, 1),
+           "wall_minutes": round(sum(x.get("wall_seconds", 0.0) for x in runs) / 60, 1),
+           "commit": _git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+           "command": command}
+    return atomic_write_text(out_dir / SLICE_FILE, json.dumps(rec, indent=1))
+
+
+def read_slices(folders: list[Path], env: str) -> list[tuple[Path, dict[str, Any]]]:
+    """Each folder's ``slice.json``, checked: one env and profile, no grid block held twice."""
+    out, seen = [], {}
+    for d in map(Path, folders):
+        f = d / SLICE_FILE
+        if not f.is_file() or not (d / "results.parquet").is_file():
+            raise AssembleError(f"--slices: {d} is not a slice folder (needs {SLICE_FILE} and results.parquet)")
+        rec = json.loads(f.read_text())
+        if rec["env"] != env:
+            raise AssembleError(f"--slices: {d} is env {rec['env']!r}, not {env!r}")
+        for k in ("profile", "grid"):
+            if out and rec[k] != out[0][1][k]:
+                raise AssembleError(f"--slices: {d} has {k} {rec[k]!r}, {out[0][0]} has {out[0][1][k]!r}")
+        for b in map(tuple, rec["blocks"]):
+            if b in seen:
+                raise AssembleError(f"--slices: block agents={b[0]} obs={b[1]} regime={b[2]} is in both "
+                                    f"{seen[b]} and {d}")
+            seen[b] = d
+        out.append((d, rec))
+    if not out:
+        raise AssembleError("--slices: no slice folders given")
+    return out
