@@ -12,6 +12,11 @@ Data: VAR(1) with self-links U(0.3, 0.6) and 1.5 N random cross links, spectral 
 Gaussian noise, seed 0 (as in the reference notes). "nav": a 2-agent navigation-sized problem
 (per agent pos, vel, goal, 12 lidar; 2 force actions each = 40 variables; episodes of 100
 steps; the peer-goal columns are missing (-99) in a third of the episodes each).
+"missing at random": the same VAR data in episodes with a share of the values (1%, 5%, 20%)
+set missing (-99) independently at random, as sensor drop-outs: every test then has its own
+sample set (tigramite's per-test removal). The issue's sizes: robust_parcorr with the paper's
+settings (tau_min 1, max_conds_py 3, max_conds_px 0) on 8 variables x 3 episodes x 4,000
+steps, and ParCorr on 6 variables x 4,000 steps; and the benchmark's (12, 30000) with both tests.
 Rows of (40, 300000) compare against the reference's per-test estimate for tigramite
 (4.4 h ParCorr, 17 h RobustParCorr), which was not run.
 
@@ -122,9 +127,21 @@ def nav_paper_episodes(view: bool, episodes: int | None = None) -> list[np.ndarr
     return [e[:, cols] for e in eps]
 
 
+def missing_at_random(data: list[np.ndarray], share: float, seed: int = 1) -> list[np.ndarray]:
+    """Copies of the episodes with each value set missing (-99) with probability ``share``."""
+    rng = np.random.default_rng(seed)
+    out = [ep.copy() for ep in data]
+    for ep in out:
+        ep[rng.uniform(size=ep.shape) < share] = -99.0
+    return out
+
+
 def case_data(case: dict):
     if case["kind"] == "var":
         return var_data(case["N"], case["T"])
+    if case["kind"] == "varmiss":
+        eps = [var_data(case["N"], case["T"], seed=s) for s in range(case["episodes"])]
+        return missing_at_random(eps, case["missing"])
     if case["kind"] == "navpaper":
         return nav_paper_episodes(case["view"], case.get("episodes"))
     return nav_data(case["episodes"])
@@ -134,8 +151,9 @@ def child(args) -> None:
     """Run one discovery in this process and report wall time and peak memory as JSON."""
     case = json.loads(args.case)
     data = case_data(case)
-    flag = -99.0 if case["kind"] in ("nav", "navpaper") else None
-    paper = dict(tau_min=1, max_conds_py=3, max_conds_px=0) if case["kind"] == "navpaper" else {}
+    flag = -99.0 if case["kind"] in ("nav", "navpaper", "varmiss") else None
+    paper = dict(tau_min=1, max_conds_py=3, max_conds_px=0) \
+        if case["kind"] == "navpaper" or case.get("paper") else {}
     if args.child == "ours":
         sys.path.insert(0, str(ROOT))
         from icwm_mj.discovery import pcmciplus
@@ -188,6 +206,11 @@ def ours(case: dict, out: str) -> dict:
 
 
 def label(case: dict) -> str:
+    if case["kind"] == "varmiss":
+        eps = f"{case['episodes']}x" if case["episodes"] > 1 else ""
+        settings = " paper" if case.get("paper") else ""
+        return (f"{case['test']} (N={case['N']}, T={eps}{case['T']}){settings}, "
+                f"{case['missing']:.0%} missing at random")
     if case["kind"] == "var":
         return f"{case['test']} (N={case['N']}, T={case['T']})"
     if case["kind"] == "navpaper":
@@ -209,6 +232,8 @@ def main() -> None:
     parser.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--only-navigation-paper", action="store_true",
                         help="run only the navigation paper-size cases")
+    parser.add_argument("--only-missing", action="store_true",
+                        help="run only the missing-at-random cases")
     args = parser.parse_args()
     if args.prepare:
         nav_paper_episodes(True)
@@ -218,10 +243,15 @@ def main() -> None:
         return
 
     tests = ["parcorr", "robust_parcorr"]
+    shares = (0.01, 0.05, 0.2)
     if args.quick:
         side = [dict(kind="var", N=8, T=3000, test=t) for t in tests]
         side.append(dict(kind="nav", episodes=2, test="robust_parcorr"))
         side.append(dict(kind="navpaper", view=True, episodes=4, test="robust_parcorr"))
+        side += [dict(kind="varmiss", N=8, T=1000, episodes=3, test="robust_parcorr", paper=True,
+                      missing=m) for m in shares]
+        side += [dict(kind="varmiss", N=6, T=2000, episodes=1, test="parcorr", missing=m)
+                 for m in shares]
         alone = [dict(kind="var", N=40, T=30000, test="parcorr")]
         alone.append(dict(kind="nav", episodes=30, test="robust_parcorr"))
     else:
@@ -229,6 +259,12 @@ def main() -> None:
                                                                  (40, 5000)) for ci in tests]
         side.append(dict(kind="nav", episodes=20, test="robust_parcorr"))
         side += [dict(kind="navpaper", view=v, episodes=20, test="robust_parcorr") for v in (True, False)]
+        side += [dict(kind="varmiss", N=8, T=4000, episodes=3, test="robust_parcorr", paper=True,
+                      missing=m) for m in shares]
+        side += [dict(kind="varmiss", N=6, T=4000, episodes=1, test="parcorr", missing=m)
+                 for m in shares]
+        side += [dict(kind="varmiss", N=12, T=30000, episodes=1, test=ci, missing=m)
+                 for ci in tests for m in shares]
         alone = [dict(kind="var", N=40, T=300000, test=t) for t in tests]
         alone.append(dict(kind="nav", episodes=300, test="robust_parcorr"))
         alone += [dict(kind="navpaper", view=v, test="robust_parcorr") for v in (True, False)]
@@ -239,6 +275,9 @@ def main() -> None:
     if args.only_navigation_paper:
         side = [c for c in side if c["kind"] == "navpaper"]
         alone = [c for c in alone if c["kind"] == "navpaper"]
+    if args.only_missing:
+        side = [c for c in side if c["kind"] == "varmiss"]
+        alone = []
     rows, checks, ours_only = [], [], []
     header = f"{'case':58s} {'ours s':>9s} {'tigr. s':>9s} {'speed-up':>9s} " \
              f"{'ours MB':>8s} {'tigr. MB':>8s} {'same graph':>10s} {'max|dp|':>8s}"
@@ -264,6 +303,9 @@ def main() -> None:
                            "max_abs_dval": dv})
             print(f"{name:58s} {a['wall']:9.2f} {b['wall']:9.2f} {b['wall'] / a['wall']:8.0f}x "
                   f"{a['peak_mb']:8.0f} {b['peak_mb']:8.0f} {str(same):>10s} {dp:8.1e}", flush=True)
+            if case["kind"] == "varmiss" and not (same and dp <= 1e-8 and dv <= 1e-8):
+                raise SystemExit(f"{name}: ours differs from tigramite (same graph {same}, "
+                                 f"max|dp| {dp:.1e}, max|dval| {dv:.1e})")
             rows.append({"name": f"pcmciplus {name} wall", "ours": a["wall"],
                          "baseline": b["wall"], "ratio": b["wall"] / a["wall"], "unit": "s"})
             rows.append({"name": f"pcmciplus {name} peak RSS", "ours": a["peak_mb"],

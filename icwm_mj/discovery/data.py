@@ -176,6 +176,53 @@ class LaggedSamples:
         out -= np.tile(self.shift, self.n_lags)
         return out
 
+    def gather(self, rows: np.ndarray, cols: np.ndarray, zero_missing: bool = False) -> np.ndarray:
+        """Values of the nodes ``cols`` at reference rows ``rows`` minus their column shift,
+        shape (len(rows), len(cols)); NaN where missing (0 with ``zero_missing``)."""
+        attr = "_series0" if zero_missing else "_series"
+        series = getattr(self, attr, None)
+        if series is None:   # (N, T) shifted series, one per variable
+            series = np.ascontiguousarray((self.values - self.shift).T)
+            if zero_missing:
+                series[np.isnan(series)] = 0.0
+            setattr(self, attr, series)
+        t = self.ref.take(rows)
+        out = np.empty((len(cols), t.size))
+        for c, col in enumerate(np.asarray(cols).tolist()):
+            lag, var = divmod(col, self.n_vars)
+            series[var].take(t - lag, out=out[c])
+        return out.T
+
+    def missing_rows(self, col: int) -> np.ndarray:
+        """Sorted reference rows at which node ``col`` is missing (cached per node)."""
+        cache = self.__dict__.setdefault("_missing_rows", {})
+        rows = cache.get(col)
+        if rows is None:
+            lag, var = divmod(col, self.n_vars)
+            rows = cache[col] = np.flatnonzero(np.isnan(self.values[self.ref - lag, var]))
+        return rows
+
+    def dropped_rows(self, nodes: Sequence[int]) -> np.ndarray:
+        """Sorted reference rows at which any of ``nodes`` is missing: those a test on these
+        nodes drops (the union of each node's missing rows)."""
+        parts = [self.missing_rows(int(c)) for c in nodes]
+        if len(parts) == 1:
+            return parts[0]
+        if sum(p.size for p in parts) * 16 < self.ref.size:   # few: sort them
+            rows = np.sort(np.concatenate(parts))
+            return rows[np.append(True, rows[1:] != rows[:-1])]
+        mask = np.zeros(self.ref.size, dtype=bool)
+        for p in parts:
+            mask[p] = True
+        return np.flatnonzero(mask)
+
+    def kept_mask(self, nodes: Sequence[int]) -> np.ndarray:
+        """(n_ref,) bool: the reference rows at which all of ``nodes`` are observed."""
+        keep = np.ones(self.ref.size, dtype=bool)
+        for c in nodes:
+            keep[self.missing_rows(int(c))] = False
+        return keep
+
     def column(self, col: int, rows: np.ndarray) -> np.ndarray:
         """Values of one node at the given reference rows, shape (len(rows),)."""
         lag, var = divmod(col, self.n_vars)
@@ -206,12 +253,18 @@ class LaggedSamples:
         keep = ~self.patterns[:, list(nodes)].any(axis=1)
         return np.packbits(keep).tobytes()
 
+    def keep_for_key(self, key: bytes) -> np.ndarray:
+        """(n_ref,) bool: which reference rows the sample set named by ``key`` keeps."""
+        if not self.has_missing:
+            return np.ones(self.ref.size, dtype=bool)
+        keep = np.unpackbits(np.frombuffer(key, dtype=np.uint8), count=len(self.patterns))
+        return keep.astype(bool)[self.row_pattern]
+
     def rows_for_key(self, key: bytes) -> np.ndarray:
         """Reference-row indices of the sample set named by ``key``."""
         if not self.has_missing:
             return np.arange(self.ref.size)
-        keep = np.unpackbits(np.frombuffer(key, dtype=np.uint8), count=len(self.patterns))
-        return np.nonzero(keep.astype(bool)[self.row_pattern])[0]
+        return np.flatnonzero(self.keep_for_key(key))
 
 
 def _compress(code: np.ndarray) -> np.ndarray:

@@ -12,7 +12,8 @@ Result dict (tigramite's keys): ``graph`` (N, N, tau_max+1) of '-->', '<--', 'o-
 ``val_matrix`` and ``p_matrix`` (N, N, tau_max+1); ``sepsets``; ``ambiguous_triples``;
 ``conf_matrix`` (None). Added: ``var_names``, ``n_samples`` (samples per test without missing
 values), ``ci_test``, ``pc_alpha``, ``alpha_level``, ``tau_max``, ``n_tests`` (distinct CI
-tests computed) and, from :func:`pcmciplus` only, ``lagged_parents``: ``{j: [(i, -tau), ...]}``, the
+tests computed), ``ci_cost`` (sample sets built, full-design builds, values read, missingness
+patterns; see :mod:`.ci_tests`) and, from :func:`pcmciplus` only, ``lagged_parents``: ``{j: [(i, -tau), ...]}``, the
 lagged parents PC1 (step 1) kept for each variable j, strongest first (by the smallest |statistic|
 over its tests), which are the MCI conditions of the later phases (tigramite's ``_run_pc_stable``
 result, before any contemporaneous step). ``graph[i, j, tau]`` describes ``x_i(t - tau) -> x_j(t)``.
@@ -590,6 +591,13 @@ def _symmetrize(p_matrix, val_matrix, links, N):
                 val_matrix[j, i, 0] = val_matrix[i, j, 0]
 
 
+def _ci_cost(ci: CITest) -> dict:
+    """What the CI tests cost to prepare: sample sets built, moment builds over every node of
+    the design, (sample, node) values read for them, and the missingness patterns present."""
+    return {"sample_sets": ci.n_sets, "full_builds": ci.n_full_builds,
+            "cells_read": ci.cells_read, "patterns": int(len(ci.samples.patterns))}
+
+
 def _check_common(tau_min, tau_max, pc_alpha, rule):
     for field, v in (("tau_min", tau_min), ("tau_max", tau_max)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
@@ -717,7 +725,7 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
         "ambiguous_triples": ambiguous, "conf_matrix": None,
         "var_names": names, "n_samples": int(samples.ref.size), "ci_test": ci.name,
         "pc_alpha": float(pc_alpha), "alpha_level": float(alpha_level), "tau_max": int(tau_max),
-        "n_tests": ci.n_computed, "lagged_parents": lagged_parents,
+        "n_tests": ci.n_computed, "lagged_parents": lagged_parents, "ci_cost": _ci_cost(ci),
     }
 
 
@@ -761,4 +769,5 @@ def lagged_pc(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
         "ambiguous_triples": ambiguous, "conf_matrix": None,
         "var_names": names, "n_samples": int(samples.ref.size), "ci_test": ci.name,
         "pc_alpha": float(pc_alpha), "tau_max": int(tau_max), "n_tests": ci.n_computed,
+        "ci_cost": _ci_cost(ci),
     }

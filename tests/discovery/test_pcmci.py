@@ -8,6 +8,7 @@ from icwm_mj.discovery import (
     ConstantColumnError,
     DiscoveryInputError,
     InsufficientSamplesError,
+    ci_tests,
     lagged_pc,
     pcmciplus,
 )
@@ -66,6 +67,45 @@ def test_matches_tigramite_multiple_episodes(ci_test, tau_max):
     res = ours(episodes, ci_test=ci_test, tau_max=tau_max)
     assert_same_result(res, ref)
     assert res["n_samples"] == sum(max(int(n) - 2 * tau_max, 0) for n in lengths)
+
+
+@pytest.mark.parametrize("ci_test", ["parcorr", "robust_parcorr"])
+def test_missing_at_random_matches_tigramite_without_a_build_per_pattern(ci_test, monkeypatch):
+    """1%, 5% and 20% of the values missing at random (sensor drop-outs): every test has its
+    own sample set, yet ours equals tigramite's graph, p- and val-matrices, and preparing the
+    sets costs no full-design build per validity pattern. Cost unit: (sample, node) values read
+    to build moments (``ci_cost['cells_read']``); one full-design pass reads n x k of them (n
+    samples, k = 6 variables x 3 lags = 18 nodes), and the per-pattern builds we had read one
+    pass per sample set (about 130 passes here). Now ParCorr does one pooled Gram build (the only
+    full build, ``full_builds == 1``) and downdates each set from it by its dropped rows (or sums
+    its kept rows when it drops most): under 12 passes in all, while the patterns grow from ~30
+    to ~800. RobustParCorr's scores depend on the kept rows, so each set is ranked anew, but on
+    the nodes of its tests only (no full build; under a third of a pass per set)."""
+    base = var_process(6, 1000, 7)
+    patterns = []
+    for share in (0.01, 0.05, 0.2):
+        data = base.copy()
+        data[np.random.default_rng(3).uniform(size=data.shape) < share] = -99.0
+        ref = run_tigramite(data, ci_test, missing_flag=-99.0, tau_max=1, pc_alpha=0.1)
+        res = ours(data, ci_test=ci_test, missing_flag=-99.0)
+        assert_same_result(res, ref)
+        cost = res["ci_cost"]
+        patterns.append(cost["patterns"])
+        one_pass = res["n_samples"] * 18
+        assert cost["sample_sets"] > 100, cost
+        if ci_test == "parcorr":
+            assert cost["full_builds"] == 1, cost
+            assert cost["cells_read"] < 12 * one_pass, cost
+        else:
+            assert cost["full_builds"] == 0, cost
+            assert cost["cells_read"] < cost["sample_sets"] * one_pass / 3, cost
+        if share == 0.01:
+            # few patterns: sets named by the patterns they keep; forcing sets named by their
+            # node sets (what many patterns get) gives the same result
+            monkeypatch.setattr(ci_tests, "_PATTERN_KEYS_MAX", 0)
+            assert_same_result(ours(data, ci_test=ci_test, missing_flag=-99.0), ref)
+            monkeypatch.undo()
+    assert patterns[0] < 64 < patterns[1] and patterns[2] > 20 * patterns[0], patterns
 
 
 def test_matches_tigramite_episodes_with_missing_values():
