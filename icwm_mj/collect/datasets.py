@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from icwm_mj.collect.mixture import Behaviour, FixedActionOverride, SigmaMixture, Zeta
+from icwm_mj.collect.active import TARGETING_FIELDS, collect_targeted, resolve_targeting, round_sizes
+from icwm_mj.collect.mixture import TARGETED, Behaviour, FixedActionOverride, SigmaMixture, Zeta, check_zeta
 from icwm_mj.collect.rollout import StartHook, rollout
 from icwm_mj.collect.storage import Dataset, DatasetFileError, load_dataset, read_dataset_manifest, save_dataset
 from icwm_mj.envs.core import Sim
@@ -104,6 +105,13 @@ class CollectSpec:
             (:class:`icwm_mj.collect.mixture.Zeta`: ``uniform`` (the paper; steps 0), ``held``,
             ``ou``). At their defaults they are left out of :meth:`to_dict`, so every uniform
             dataset keeps the identity (seeds, cell key, manifest) it had before they existed.
+            ``disagreement`` / ``cloud``: a targeted π_int (:mod:`icwm_mj.collect.active`; training
+            sets only), with
+        intervention_rounds, intervention_candidates, intervention_members, intervention_epochs:
+            the targeted ζ's rounds (the first uniform), candidates M per step, ensemble members N
+            and epochs per refit; 0 = :data:`icwm_mj.collect.active.DEFAULTS` (resolved here, so the
+            dataset's identity holds the values used); must stay 0 for the other kinds, and are left
+            out of :meth:`to_dict` there.
     """
 
     env: str
@@ -118,6 +126,10 @@ class CollectSpec:
     batch: int = 64
     intervention: str = "uniform"
     intervention_steps: float = 0
+    intervention_rounds: int = 0
+    intervention_candidates: int = 0
+    intervention_members: int = 0
+    intervention_epochs: int = 0
 
     def __post_init__(self) -> None:
         check_args(self.env)
@@ -131,18 +143,35 @@ class CollectSpec:
         if not isinstance(self.batch, int) or self.batch < 1:
             raise ValueError(f"batch must be a positive integer, got {self.batch!r}")
         object.__setattr__(self, "sigma", float(self.sigma))
-        Zeta(self.intervention, self.intervention_steps, np.random.default_rng(0))   # validates both
+        check_zeta(self.intervention, self.intervention_steps)
+        resolved = resolve_targeting(self.intervention, *(getattr(self, f) for f in TARGETING_FIELDS))
+        for f, v in zip(TARGETING_FIELDS, resolved):
+            object.__setattr__(self, f, v)
+        if self.intervention in TARGETED and self.kind != "train":
+            raise ValueError(f"intervention: {self.intervention} ζ collects training sets only, kind is {self.kind!r}")
+        if self.intervention in TARGETED:
+            if self.transitions is None:
+                raise ValueError(f"transitions: {self.intervention} ζ is collected in rounds of transitions")
+            round_sizes(self.transitions, self.intervention_rounds)          # enough transitions per round
 
     def to_dict(self) -> dict[str, Any]:
-        """The spec as a dict, the ζ fields only when not the paper's uniform ζ."""
+        """The spec as a dict, the ζ fields only when not the paper's uniform ζ, the targeting
+        fields only for a targeted ζ."""
         d = dataclasses.asdict(self)
+        if self.intervention not in TARGETED:
+            for f in TARGETING_FIELDS:
+                del d[f]
         if self.intervention == "uniform":
             del d["intervention"], d["intervention_steps"]
         return d
 
     @property
     def zeta_tag(self) -> str:
-        """``""`` for uniform ζ, else e.g. ``"/held5"`` (seeds' purpose string, file stems)."""
+        """``""`` for uniform ζ, else e.g. ``"/held5"`` or ``"/disagreement-r4m16n5e5"`` (seeds'
+        purpose string, file stems)."""
+        if self.intervention in TARGETED:
+            return (f"/{self.intervention}-r{self.intervention_rounds}m{self.intervention_candidates}"
+                    f"n{self.intervention_members}e{self.intervention_epochs}")
         return "" if self.intervention == "uniform" else f"/{self.intervention}{self.intervention_steps:g}"
 
     @property
@@ -177,7 +206,10 @@ def adversarial_start(sim: Sim) -> StartHook:
 # ---------------------------------------------------------------------- collection
 def behaviour_for(spec: CollectSpec, expert: Expert, rng: np.random.Generator) -> Behaviour:
     """The behaviour policy of ``spec``: the sigma-mixture, plus the north-east override for the
-    adversarial navigation set (agents 0 .. n//2 - 1)."""
+    adversarial navigation set (agents 0 .. n//2 - 1). A targeted ζ is driven round by round by
+    :func:`icwm_mj.collect.active.collect_targeted` instead."""
+    if spec.intervention in TARGETED:
+        raise ValueError(f"intervention: {spec.intervention} ζ is collected in rounds (collect_targeted)")
     mix = SigmaMixture(expert, spec.sigma, rng, Zeta(spec.intervention, spec.intervention_steps, rng))
     if spec.kind == "adversarial" and spec.env == "navigation":
         return FixedActionOverride(mix, tuple(range(spec.agents // 2)), NORTH_EAST)
@@ -197,17 +229,24 @@ def collect(spec: CollectSpec, expert: Expert, *, layout: Layout | str | None = 
     purpose = f"{spec.env}/n{lay.n_agents}/{spec.obs}/{spec.kind}/sigma={spec.sigma!r}{spec.zeta_tag}"
     env_seed, policy_seed = derive_seeds(spec.seed, purpose)
     sim = make(spec.env, layout=lay, obs=spec.obs, batch=spec.batch, seed=env_seed)
-    behaviour = behaviour_for(spec, expert, np.random.default_rng(policy_seed))
-    start = adversarial_start(sim) if spec.kind == "adversarial" else None
-    eps = rollout(sim, behaviour, transitions=spec.transitions, episodes=spec.episodes,
-                  max_steps=spec.max_steps, start=start, progress=progress,
-                  desc=f"{spec.env} {spec.obs} {spec.stem}")
+    targeting: dict[str, Any] = {}
+    if spec.intervention in TARGETED:
+        eps, behaviour, record = collect_targeted(spec, sim, expert, policy_seed, progress=progress,
+                                                  desc=f"{spec.env} {spec.obs} {spec.stem}")
+        targeting = {"intervention": record, "intervention_seconds": record["seconds"]}
+    else:
+        behaviour = behaviour_for(spec, expert, np.random.default_rng(policy_seed))
+        start = adversarial_start(sim) if spec.kind == "adversarial" else None
+        eps = rollout(sim, behaviour, transitions=spec.transitions, episodes=spec.episodes,
+                      max_steps=spec.max_steps, start=start, progress=progress,
+                      desc=f"{spec.env} {spec.obs} {spec.stem}")
     manifest = {
         "env": spec.env, "kind": spec.kind, "obs_mode": spec.obs, "sigma": spec.sigma,
         "seed": spec.seed, "env_seed": env_seed, "policy_seed": policy_seed,
         "expert_id": expert.id, "behaviour": behaviour.id, "layout_name": lay.name,
         "layout_hash": lay.hash, "layout": lay.to_dict(), "batch": spec.batch,
         "max_steps": spec.max_steps or sim.max_steps, "config": _manifest_config(spec, expert, lay),
+        **targeting,
     }
     return Dataset(states=eps.states, obs=eps.obs, actions=eps.actions, rewards=eps.rewards,
                    terminated=eps.terminated, truncated=eps.truncated, random=eps.random,

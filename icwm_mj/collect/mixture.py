@@ -9,7 +9,8 @@ and a (B, n_agents) flag saying which agents acted randomly, so datasets record 
 
 from __future__ import annotations
 
-from typing import Protocol
+import time
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -25,11 +26,30 @@ class Behaviour(Protocol):
     def __call__(self, obs: np.ndarray, sim: Sim) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-INTERVENTIONS = ("uniform", "held", "ou")
+INTERVENTIONS = ("uniform", "held", "ou", "disagreement", "cloud")
 """The random-action process ζ of the mixture: i.i.d. uniform each step (the paper), uniform values
 held for ``steps`` steps, or an Ornstein–Uhlenbeck process with time scale ``steps`` (issue 29: all
 three are independent of the state, so the soft-intervention argument holds; the persistent ones
-travel further before the expert takes over)."""
+travel further before the expert takes over); or a targeted π_int (:data:`TARGETED`, the paper's
+appendix "Contextual Bandit Formulation"): the argmax of a surrogate of the information gain over
+M uniform candidates (:class:`TargetedZeta`)."""
+
+TARGETED = ("disagreement", "cloud")
+"""The targeted kinds: query by committee (ensemble disagreement) and uncertainty sampling (the
+spine-and-cloud flow's predictive variance); see :mod:`icwm_mj.collect.active`."""
+
+
+def check_zeta(kind: str, steps: float) -> None:
+    """Validate a ζ kind and its time scale (one-line ``ValueError`` naming the field)."""
+    if kind not in INTERVENTIONS:
+        raise ValueError(f"intervention must be one of {INTERVENTIONS}, got {kind!r}")
+    if kind in ("uniform",) + TARGETED and steps:
+        raise ValueError(f"intervention_steps: {kind} ζ has no time scale, got {steps!r}")
+    if kind in ("held", "ou") and not (isinstance(steps, (int, float)) and not isinstance(steps, bool)
+                                       and steps >= 1):
+        raise ValueError(f"intervention_steps: {kind} ζ needs a time scale >= 1 step, got {steps!r}")
+    if kind == "held" and int(steps) != steps:
+        raise ValueError(f"intervention_steps: held ζ holds a whole number of steps, got {steps!r}")
 
 
 class Zeta:
@@ -42,15 +62,9 @@ class Zeta:
     """
 
     def __init__(self, kind: str, steps: float, rng: np.random.Generator):
-        if kind not in INTERVENTIONS:
-            raise ValueError(f"intervention must be one of {INTERVENTIONS}, got {kind!r}")
-        if kind == "uniform" and steps:
-            raise ValueError(f"intervention_steps: uniform ζ has no time scale, got {steps!r}")
-        if kind != "uniform" and not (isinstance(steps, (int, float)) and not isinstance(steps, bool)
-                                      and steps >= 1):
-            raise ValueError(f"intervention_steps: {kind} ζ needs a time scale >= 1 step, got {steps!r}")
-        if kind == "held" and int(steps) != steps:
-            raise ValueError(f"intervention_steps: held ζ holds a whole number of steps, got {steps!r}")
+        check_zeta(kind, steps)
+        if kind in TARGETED:
+            raise ValueError(f"intervention: {kind} ζ depends on the state; use TargetedZeta")
         self.kind, self.steps, self.rng = kind, steps, rng
         self.value: np.ndarray | None = None
         self.age: np.ndarray | None = None
@@ -79,15 +93,67 @@ class Zeta:
         return self.value.copy()
 
 
+class TargetedZeta:
+    """A targeted π_int for the mixture's random branch: per world, the agents whose coin came up
+    random take the argmax of ``surrogate`` over ``candidates`` joint proposals drawn U[-1, 1] from
+    their action boxes (uniform ζ as the proposal); the other agents' actions stay the expert's in
+    every candidate, so the surrogate scores the joint action actually taken. All worlds × M
+    candidates are scored in one surrogate call. Without a surrogate (the first, uniform round)
+    the first candidate is taken: exactly uniform ζ.
+
+    ``surrogate(states (n, d_s), actions (n, n_agents * action_dim)) -> (n,)`` (higher: more
+    informative); :mod:`icwm_mj.collect.active` builds the disagreement and cloud-variance ones.
+    The candidates are drawn every step from ``rng`` whatever the coins, so the random stream does
+    not depend on the outcomes. ``seconds`` accumulates the time spent scoring; ``last`` holds the
+    last step's ``(worlds, candidates (W, M, n, a), joint actions (W, M, n, a), scores (W, M))``.
+    """
+
+    def __init__(self, kind: str, candidates: int, rng: np.random.Generator,
+                 surrogate: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None):
+        if kind not in TARGETED:
+            raise ValueError(f"intervention: targeted ζ is one of {TARGETED}, got {kind!r}")
+        if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 2:
+            raise ValueError(f"intervention_candidates: needs an integer >= 2, got {candidates!r}")
+        self.kind, self.candidates, self.rng, self.surrogate = kind, candidates, rng, surrogate
+        self.seconds = 0.0
+        self.last: tuple[np.ndarray, ...] | None = None
+
+    @property
+    def id(self) -> str:
+        return f"{self.kind}(M={self.candidates})" if self.surrogate is not None else f"uniform(round 1 of {self.kind})"
+
+    def choose(self, state: np.ndarray, coin: np.ndarray, others: np.ndarray) -> np.ndarray:
+        """Random-branch actions ``(B, n, a)`` for states ``(B, d_s)``, coins ``(B, n)`` and the
+        non-random agents' actions ``others (B, n, a)``."""
+        B, n, a = others.shape
+        cand = self.rng.uniform(-1.0, 1.0, (B, self.candidates, n, a))
+        out = cand[:, 0].copy()
+        worlds = np.flatnonzero(coin.any(axis=1))
+        if self.surrogate is None or not worlds.size:
+            return out
+        t0 = time.perf_counter()
+        joint = np.where(coin[worlds, None, :, None], cand[worlds], others[worlds, None])   # (W, M, n, a)
+        W, M = joint.shape[:2]
+        scores = np.asarray(self.surrogate(np.repeat(state[worlds], M, axis=0), joint.reshape(W * M, n * a)),
+                            dtype=np.float64).reshape(W, M)
+        out[worlds] = cand[worlds, scores.argmax(axis=1)]
+        self.last = (worlds, cand[worlds], joint, scores)
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
 class SigmaMixture:
     """pi^sigma: per agent and step, ζ with probability ``sigma``, else the expert.
 
-    ζ is i.i.d. uniform (the paper) unless a persistent :class:`Zeta` is given. The coin flips
-    (B, n) and ζ's draws are made every step from ``rng`` whatever sigma is, so the random stream
-    does not depend on the outcomes.
+    ζ is i.i.d. uniform (the paper) unless a persistent :class:`Zeta` or a :class:`TargetedZeta`
+    is given. The coin flips (B, n) and ζ's draws are made every step from ``rng`` whatever sigma
+    is, so the random stream does not depend on the outcomes. A targeted ζ needs the state the
+    collector holds (``needs_state``: the rollout passes ``state=``; the sim's own ``state()``
+    would draw fresh observation noise).
     """
 
-    def __init__(self, expert: Expert, sigma: float, rng: np.random.Generator, zeta: Zeta | None = None):
+    def __init__(self, expert: Expert, sigma: float, rng: np.random.Generator,
+                 zeta: "Zeta | TargetedZeta | None" = None):
         if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= float(sigma) <= 1.0:
             raise ValueError(f"sigma must be a number in [0, 1], got {sigma!r}")
         if not isinstance(rng, np.random.Generator):
@@ -96,20 +162,32 @@ class SigmaMixture:
         self.sigma = float(sigma)
         self.rng = rng
         self.zeta = zeta if zeta is not None else Zeta("uniform", 0, rng)
+        self.needs_state = isinstance(self.zeta, TargetedZeta)
         kind = "" if self.zeta.kind == "uniform" else f", zeta={self.zeta.id}"
         self.id = f"sigma-mixture({expert.id}, sigma={self.sigma:g}{kind})"
 
-    def __call__(self, obs: np.ndarray, sim: Sim) -> tuple[np.ndarray, np.ndarray]:
+    def _expert(self, obs: np.ndarray, sim: Sim) -> np.ndarray:
+        shape = (sim.B, sim.n_agents, sim.action_dim)
+        expert = np.asarray(self.expert.act(obs, sim), dtype=np.float64)
+        if expert.shape != shape:
+            raise ValueError(f"expert {self.expert.id!r} returned actions of shape {expert.shape}, expected {shape}")
+        return expert
+
+    def __call__(self, obs: np.ndarray, sim: Sim, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         shape = (sim.B, sim.n_agents)
         coin = self.rng.random(shape) < self.sigma
+        if isinstance(self.zeta, TargetedZeta):
+            if state is None:
+                raise ValueError("state: a targeted ζ needs the collector's current state (B, n_state)")
+            everyone = self.sigma >= 1.0
+            expert = np.zeros(shape + (sim.action_dim,)) if everyone else self._expert(obs, sim)
+            coin = np.ones(shape, bool) if everyone else coin
+            chosen = self.zeta.choose(np.asarray(state, dtype=np.float64), coin, expert)
+            return np.where(coin[..., None], chosen, expert), coin
         uniform = self.zeta(shape + (sim.action_dim,))
         if self.sigma >= 1.0:
             return uniform, np.ones(shape, bool)
-        expert = np.asarray(self.expert.act(obs, sim), dtype=np.float64)
-        if expert.shape != shape + (sim.action_dim,):
-            raise ValueError(f"expert {self.expert.id!r} returned actions of shape {expert.shape}, "
-                             f"expected {shape + (sim.action_dim,)}")
-        return np.where(coin[..., None], uniform, expert), coin
+        return np.where(coin[..., None], uniform, self._expert(obs, sim)), coin
 
 
 class FixedActionOverride:

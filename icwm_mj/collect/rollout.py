@@ -25,6 +25,8 @@ from icwm_mj.envs.core import Sim
 
 StartHook = Callable[[Sim, np.ndarray], None]
 """Sets the start state of freshly reset worlds ``ids`` (place, set_goal, pin, doors)."""
+Observer = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
+"""Sees each step's ``(states, actions, next_states, alive)`` (see :func:`rollout`)."""
 
 
 @dataclass
@@ -43,11 +45,14 @@ class Episodes:
 
 def rollout(sim: Sim, behaviour: Behaviour, *, transitions: int | None = None, episodes: int | None = None,
             max_steps: int | None = None, start: StartHook | None = None, progress: bool = True,
-            desc: str = "collect") -> Episodes:
+            desc: str = "collect", observer: Observer | None = None) -> Episodes:
     """Run ``behaviour`` in all worlds of ``sim`` until the stopping rule is met.
 
     ``max_steps`` cuts episodes at that many transitions (default and maximum: ``sim.max_steps``);
     a cut is marked ``truncated``. ``start`` runs after every reset on the reset worlds.
+    ``observer(states, actions, next_states, alive)`` sees every step's transitions as they happen
+    (``(B, n_state)``, ``(B, n_agents, action_dim)``, ``(B, n_state)`` before any reset, ``(B,)``
+    bool: the worlds running an episode); a targeted ζ refits on them between its rounds.
     """
     if (transitions is None) == (episodes is None):
         raise ValueError("give exactly one of transitions= and episodes=")
@@ -101,8 +106,13 @@ def rollout(sim: Sim, behaviour: Behaviour, *, transitions: int | None = None, e
     g = 0
     while True:
         obs = sim.observations(state)
-        actions, random = behaviour(obs, sim)
+        if getattr(behaviour, "needs_state", False):   # a state-dependent ζ: the state the data records
+            actions, random = behaviour(obs, sim, state=state)
+        else:
+            actions, random = behaviour(obs, sim)
         res = sim.step(actions)
+        if observer is not None:
+            observer(state, actions, res.state, world_ep >= 0)
         world_len[world_ep >= 0] += 1
         ended = (world_ep >= 0) & (res.terminated | res.truncated | (world_len >= horizon))
         frames["states"].append(state.copy())

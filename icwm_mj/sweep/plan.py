@@ -127,7 +127,11 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         spec = _spec_dict(env=env, kind="train", obs=obs, n_agents=agents, sigma=sigma,
                                           transitions=n, seed=p.seed + rep, batch=p.batch,
                                           intervention=regime.intervention,
-                                          intervention_steps=regime.intervention_steps)
+                                          intervention_steps=regime.intervention_steps,
+                                          intervention_rounds=regime.intervention_rounds,
+                                          intervention_candidates=regime.intervention_candidates,
+                                          intervention_members=regime.intervention_members,
+                                          intervention_epochs=regime.intervention_epochs)
                         data = plan.add(Cell("dataset", {"spec": spec, "expert_id": expert, "_units": n},
                                              label=f"data {env}/{obs}/n{agents}/{regime.name}/r{rep}/σ={sigma}",
                                              tags={**tags, "kind": "train"}))

@@ -33,13 +33,19 @@ class Regime:
     """A collection regime: ``transitions`` per training dataset, or the paper's cardinality table of
     ``icwm_mj.collect.PROFILES[collect_profile]`` when ``transitions`` is 0; and the mixture's
     random-action process ζ (``intervention`` = ``uniform`` (the paper), ``held`` or ``ou``, with
-    its time scale ``intervention_steps``; see :class:`icwm_mj.collect.mixture.Zeta`)."""
+    its time scale ``intervention_steps``; see :class:`icwm_mj.collect.mixture.Zeta`), or a targeted
+    π_int (``disagreement``, ``cloud``) with its ``intervention_rounds``, ``_candidates`` (M),
+    ``_members`` (N) and ``_epochs`` (0: the defaults of :mod:`icwm_mj.collect.active`)."""
 
     name: str
     transitions: int = 0
     collect_profile: str = "paper"
     intervention: str = "uniform"
     intervention_steps: float = 0
+    intervention_rounds: int = 0
+    intervention_candidates: int = 0
+    intervention_members: int = 0
+    intervention_epochs: int = 0
 
 
 @dataclass(frozen=True)
@@ -177,10 +183,13 @@ class SweepProfile:
             if r.collect_profile not in PROFILES:
                 raise ProfileError(f"regimes.{r.name}.collect_profile: {r.collect_profile!r} is not one of "
                                    f"{sorted(PROFILES)}")
-            from icwm_mj.collect.mixture import Zeta
+            from icwm_mj.collect.active import resolve_targeting
+            from icwm_mj.collect.mixture import check_zeta
 
             try:
-                Zeta(r.intervention, r.intervention_steps, None)
+                check_zeta(r.intervention, r.intervention_steps)
+                resolve_targeting(r.intervention, r.intervention_rounds, r.intervention_candidates,
+                                  r.intervention_members, r.intervention_epochs)
             except ValueError as err:
                 raise ProfileError(f"regimes.{r.name}: {err}") from None
         if not self.regimes:
