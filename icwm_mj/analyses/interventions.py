@@ -13,6 +13,8 @@ from icwm_mj.analyses.common import (
     write_csv,
     write_summary,
 )
+from icwm_mj.collect.active import TARGETING_FIELDS, resolve_targeting
+from icwm_mj.collect.mixture import TARGETED
 from icwm_mj.sweep.report import fmt
 
 
@@ -94,7 +96,9 @@ def interventions(ctx, opts: AnalysisOptions = DEFAULT_OPTIONS) -> dict:
         if k in data:
             data[k]["coverage"] = float(cov["value"][i])
     for k, d in data.items():
-        d["success"] = _collection_success(ctx.dataset(d.pop("cell")))
+        ds = ctx.dataset(d.pop("cell"))
+        d["success"] = _collection_success(ds)
+        d["targeting_seconds"] = float(ds.manifest.get("intervention_seconds", 0.0))
         rows.append({"regime": k[0], "obs": k[1], "agents": k[2], "sigma": k[3], "replicate": k[4],
                      "metric": "intervention_dataset", "value": d.get("graph_error"),
                      "coverage": d.get("coverage"), "success": d["success"]})
@@ -122,14 +126,31 @@ def interventions(ctx, opts: AnalysisOptions = DEFAULT_OPTIONS) -> dict:
                           "uniform": float(np.median([y for _, y in pairs])) if pairs else None})
     ctx.add_rows("interventions", rows)
     write_csv(ctx.results_dir / "interventions.csv", table)
+    # the cost of targeting (committee refits + candidate scoring) against the whole sweep's cell time
+    sweep_s = sum(float((ctx.store.done_record(c) or {}).get("seconds", 0.0)) for c in ctx.plan.cells
+                  if ctx.store.is_done(c))
+    cost = {}
+    for name, r in regimes.items():
+        if r.intervention in TARGETED:
+            secs = [d["targeting_seconds"] for k, d in data.items() if k[0] == name]
+            cost[name] = {"intervention_seconds": float(sum(secs)), "datasets": len(secs), "sweep_seconds": sweep_s,
+                          "fraction": float(sum(secs)) / sweep_s if sweep_s > 0 else float("nan")}
     summary = {"env": ctx.env, "profile": ctx.profile.name, "reference": ref,
-               "regimes": {n: {"intervention": r.intervention, "steps": r.intervention_steps}
-                           for n, r in regimes.items()}, "table": table}
+               "regimes": {n: _describe(r) for n, r in regimes.items()}, "table": table, "cost": cost}
     write_summary(ctx, "interventions", summary, opts)
     return summary
 
 
-@section('interventions', 'Persistent random actions against uniform ζ (beyond the paper)')
+def _describe(r) -> dict:
+    """A regime's ζ as the summary states it: kind and time scale, and a targeted ζ's settings."""
+    d = {"intervention": r.intervention, "steps": r.intervention_steps}
+    if r.intervention in TARGETED:
+        vals = resolve_targeting(r.intervention, *(getattr(r, f) for f in TARGETING_FIELDS))
+        d.update(zip(("rounds", "candidates", "members", "epochs"), vals))
+    return d
+
+
+@section('interventions', 'Persistent random actions against uniform ζ, and targeted π_int (beyond the paper)')
 def _section_interventions(ctx, s: dict) -> str:
     ref, regs = s["reference"], s["regimes"]
     t = s["table"]
@@ -137,7 +158,11 @@ def _section_interventions(ctx, s: dict) -> str:
              "dataset, paired by (σ, replicate, model); unit: one training dataset. Ratio = median of ours / "
              "uniform over the pairs (< 1: lower with ours), p: two-sided Wilcoxon signed-rank on the log ratios "
              "(success: on the differences), n pairs. Regimes: " + ", ".join(
-                 f"`{n}` = {r['intervention']}" + (f" ({r['steps']:g} steps)" if r["intervention"] != "uniform" else "")
+                 f"`{n}` = {r['intervention']}" + (
+                     f" ({r['rounds']} rounds, the first uniform; argmax over M = {r['candidates']} uniform "
+                     f"candidates; N = {r['members']} AWM members, {r['epochs']} epochs per refit)"
+                     if "rounds" in r else
+                     f" ({r['steps']:g} steps)" if r["intervention"] != "uniform" else "")
                  for n, r in regs.items()) + ".", "",
              "| quantity | set | regime | model | ours / uniform | p | n | ours vs persistence | uniform vs "
              "persistence | linear vs persistence |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -181,8 +206,12 @@ def _section_interventions(ctx, s: dict) -> str:
                              + ")")
     reach = [f"{r['regime']} {r['model']} at σ = {r['sigma']:g}: {fmt(r['ratio'])}× ({r['lower_in']} of {r['n']} "
              "pairs lower)" for r in by if r["in_reach"]]
+    for name, c in s.get("cost", {}).items():
+        lines += ["", f"Cost of targeting (`{name}`): {c['intervention_seconds']:.1f} s of committee refits and "
+                  f"candidate scoring over its {c['datasets']} datasets, {fmt(100 * c['fraction'])}% of the "
+                  f"sweep's {c['sweep_seconds'] / 60:.1f} cell-minutes."]
     lines += ["", "**Reading.** " + ("; ".join(found) + "." if found else
-                                     "No persistent ζ changed the adversarial Δ_variance significantly (p < 0.05).")
+                                     "No other ζ changed the adversarial Δ_variance significantly (p < 0.05).")
               + (" Where the models are in reach: " + "; ".join(reach) + "." if reach else
                  " At no σ are both ζ's models in reach of persistence and the linear fit.")]
     return "\n".join(lines)

@@ -118,8 +118,11 @@ def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str
     spec = CollectSpec(**c["spec"])
     expert = load_pinned_expert(spec.env, spec.n_agents, spec.obs, c["expert_id"])
     ds = collect_to(folder / "data.arrow", spec, expert, progress=False)
-    return {"transitions": int(ds.n_transitions), "episodes": int(ds.n_episodes),
-            "sha256": ds.manifest.get("sha256") or ds.manifest.get("data_sha256")}
+    out = {"transitions": int(ds.n_transitions), "episodes": int(ds.n_episodes),
+           "sha256": ds.manifest.get("sha256") or ds.manifest.get("data_sha256")}
+    if "intervention_seconds" in ds.manifest:      # a targeted ζ: its committee fits + candidate scoring
+        out["intervention_seconds"] = float(ds.manifest["intervention_seconds"])
+    return out
 
 
 def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:

@@ -105,6 +105,10 @@ def test_interventions_compare_each_zeta_with_uniform_at_the_same_budget(tmp_pat
     d = tmp_path / "give_way" / "tiny-active"
     s = json.loads((d / "interventions.json").read_text())
     assert s["reference"] == "normal" and s["regimes"]["held5"] == {"intervention": "held", "steps": 5}
+    assert s["regimes"]["disagree"] == {"intervention": "disagreement", "steps": 0, "rounds": 2, "candidates": 4,
+                                        "members": 3, "epochs": 2}
+    cost = s["cost"]["disagree"]                                        # targeting's cost beside the sweep's time
+    assert cost["datasets"] == 10 and 0 < cost["intervention_seconds"] < cost["sweep_seconds"]
     dv = [r for r in s["table"] if r["quantity"] == "delta_variance"]
     assert {(r["eval_set"], r["model"]) for r in dv} == {(e, m) for e in ("adversarial", "random")
                                                           for m in ("awm", "icwm")}
@@ -114,9 +118,10 @@ def test_interventions_compare_each_zeta_with_uniform_at_the_same_budget(tmp_pat
     assert 0 <= per["success"]["ours"] <= 1
     report = (d / "report.md").read_text()
     assert "Persistent random actions against uniform ζ" in report and "**Reading.**" in report
+    assert "Cost of targeting (`disagree`)" in report
     # held ζ is in the dataset's identity; the uniform regime's cells are the plain ones
     rows = pq.read_table(d / "results.parquet").to_pylist()
-    assert {r["regime"] for r in rows if r["row_kind"] == "model"} == {"normal", "held5"}
+    assert {r["regime"] for r in rows if r["row_kind"] == "model"} == {"normal", "held5", "disagree"}
 
 
 def test_the_cli_flags_become_explicit_options_not_globals():
