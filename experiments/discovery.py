@@ -108,8 +108,8 @@ def truth_figure(env: str, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from icwm_mj.discovery.truth import ground_truth_graph
     from icwm_mj.discovery.view import discovery_view
-    from icwm_mj.envs.ground_truth import ground_truth_graph
     from icwm_mj.envs.registry import make
 
     # the expert the study's datasets were collected with (the truth's states follow it)

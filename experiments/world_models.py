@@ -104,7 +104,7 @@ def gt_mask(env: str, data: Transitions) -> np.ndarray:
     if path.exists():
         d = json.loads(path.read_text())
     else:
-        from icwm_mj.envs.ground_truth import ground_truth_graph
+        from icwm_mj.discovery.truth import ground_truth_graph
         g = ground_truth_graph(env)
         adj = getattr(g, "possible", g.adjacency)
         d = {"inputs": list(g.inputs), "outputs": list(g.outputs), "adjacency": np.asarray(adj, int).tolist()}

@@ -49,7 +49,7 @@ def test_every_command_writes_under_git_ignored_folders_by_default():
     from pathlib import Path
 
     from experiments import discovery, world_models
-    from icwm_mj.envs import ground_truth
+    from icwm_mj.discovery import truth as ground_truth
     from icwm_mj.experts import train
     from tools import layouts, view
 

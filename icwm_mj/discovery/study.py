@@ -269,7 +269,7 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting
     """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
     AUROC and AP of the mask ``m`` (over the discovery view) against ``truth``'s ``matrix``
     (default ``typical``); plus ``true_edges`` and ``found_edges``, and (for a
-    :class:`~icwm_mj.envs.ground_truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
+    :class:`~icwm_mj.discovery.truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
     ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
     act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
     value at those entries) and, for ``matrix="typical"``, ``*_possible``: the same against the
@@ -337,7 +337,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
     from tqdm.auto import tqdm
 
     from icwm_mj.collect.datasets import PROFILES, CollectSpec, collect, collect_to
-    from icwm_mj.envs.ground_truth import VERSION, ground_truth_graph
+    from icwm_mj.discovery.truth import VERSION, ground_truth_graph
     from icwm_mj.experts import load_expert
 
     prof = PROFILES[profile]

@@ -195,14 +195,16 @@ def _artifacts(d: Path) -> dict[str, dict[str, Any]]:
 StageFn = Callable[[Cell, Path, dict[str, Path]], dict[str, Any]]
 
 
-def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None = None,
+def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn,
                  node: str | None = None) -> dict[str, Any]:
     """Run ``cell`` in its folder under ``root`` unless already done; returns a status record
     ``{"key", "stage", "status": "done"|"cached"|"failed", "seconds", "error"?}``.
     ``node`` (a Ray node id) goes into ``done.json`` beside the host, to tell cluster nodes apart.
 
-    The stage function gets the cell, its folder and ``{role: folder of the input cell}`` and
-    returns a JSON-serializable outputs dict; it writes its artifacts into the folder atomically.
+    The stage function (``icwm_mj.sweep.stages.STAGES[cell.stage]`` for a sweep's cells, passed
+    in so that the store does not know the stages) gets the cell, its folder and ``{role: folder
+    of the input cell}`` and returns a JSON-serializable outputs dict; it writes its artifacts into
+    the folder atomically.
     Exceptions become ``failed.json`` (the sweep goes on).
     """
     store = CellStore(root)
@@ -210,10 +212,6 @@ def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn | None =
     rec = store.done_record(cell)
     if rec is not None:
         return {"key": cell.key, "stage": cell.stage, "status": "cached", "seconds": rec.get("seconds", 0.0)}
-    if stage_fn is None:
-        from icwm_mj.sweep.stages import STAGES
-
-        stage_fn = STAGES[cell.stage]
     if d.exists():                       # left over from a killed or failed run: start clean
         shutil.rmtree(d)
     d.mkdir(parents=True)

@@ -120,7 +120,7 @@ class SweepContext:
         return self.dataset(self._one("dataset", kind=kind, obs=obs, agents=agents or self.profile.agents[0]))
 
     def truth(self, obs: str, agents: int | None = None):
-        """The ground-truth :class:`icwm_mj.envs.ground_truth.CausalGraph` of (obs, agents)."""
+        """The ground-truth :class:`icwm_mj.discovery.truth.CausalGraph` of (obs, agents)."""
         return stages.load_cell_truth(self.folder(self._one("truth", obs=obs, agents=agents or self.profile.agents[0])))
 
     def mask(self, cell: Cell | str):

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from icwm_mj.sweep.cells import Cell, CellStore, execute_cell
 from icwm_mj.sweep.plan import Plan, estimate
-from icwm_mj.sweep.stages import STAGE_ORDER
+from icwm_mj.sweep.stages import STAGE_ORDER, STAGES
 
 EXECUTORS = ("local", "ray", "serial")
 # which ready cell goes first: evaluations and graph scores (cheap, they turn a model or a mask into
@@ -58,14 +58,14 @@ def _init_worker() -> None:
 
 
 def _run(cell: Cell, root: str) -> dict[str, Any]:
-    return execute_cell(cell, root)
+    return execute_cell(cell, root, STAGES[cell.stage])
 
 
 def _ray_run(cell: Cell, root: str) -> dict[str, Any]:  # executed inside a Ray worker
     import ray
 
     _init_worker()
-    return execute_cell(cell, root, node=ray.get_runtime_context().get_node_id())
+    return execute_cell(cell, root, STAGES[cell.stage], node=ray.get_runtime_context().get_node_id())
 
 
 class _Serial:
@@ -80,7 +80,7 @@ class _Serial:
 
     def wait_any(self, handles: set) -> list[tuple[Any, dict]]:
         cell, h = self.queue.pop(0)
-        return [(h, execute_cell(cell, self.root))]
+        return [(h, execute_cell(cell, self.root, STAGES[cell.stage]))]
 
     def close(self) -> None:
         pass

@@ -44,7 +44,7 @@ def load_cell_dataset(folder: Path):
 
 
 def load_cell_truth(folder: Path):
-    from icwm_mj.envs.ground_truth import CausalGraph
+    from icwm_mj.discovery.truth import CausalGraph
 
     return CausalGraph.load(Path(folder) / "truth.json")
 
@@ -126,7 +126,7 @@ def stage_dataset(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str
 
 
 def stage_truth(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
-    from icwm_mj.envs.ground_truth import ground_truth_graph
+    from icwm_mj.discovery.truth import ground_truth_graph
 
     c = cell.config
     # the states are drawn by the expert the datasets use (pinned in the config, so in the key)

@@ -7,7 +7,7 @@ import pytest
 
 from icwm_mj.collect.datasets import CollectSpec, collect
 from icwm_mj.discovery.study import Discovery, discover_dataset, graph_scores, sigma_study, spearman_table
-from icwm_mj.envs.ground_truth import ground_truth_graph
+from icwm_mj.discovery.truth import ground_truth_graph
 from icwm_mj.experts import load_expert
 from icwm_mj.settings import SETTINGS, DiscoverySettings, settings_for
 

@@ -4,6 +4,7 @@ import json
 
 from icwm_mj.sweep import CellStore, build_plan, execute_cell, load_profile
 from icwm_mj.sweep.cells import Cell
+from icwm_mj.sweep.stages import STAGES
 
 PINNED = {("give_way", 2, "full"): "mappo/give_way-full@d02e82b587b0"}
 DOWNSTREAM = ("dataset", "baseline", "discovery", "model", "evaluate")
@@ -47,11 +48,11 @@ def test_truth_cell_samples_with_its_pinned_expert(tmp_path, monkeypatch):
     monkeypatch.setenv("ICWM_CACHE", str(tmp_path / "cache"))
     config = {"env": "give_way", "obs": "full", "n_agents": 2, "n_worlds": 16, "n_states": 16, "seed": 0}
     scripted = Cell("truth", {**config, "expert_id": "scripted/give_way"})
-    res = execute_cell(scripted, tmp_path)
+    res = execute_cell(scripted, tmp_path, STAGES["truth"])
     assert res["status"] == "done", res.get("error")
     truth = json.loads((CellStore(tmp_path).path(scripted) / "truth.json").read_text())
     assert truth["meta"]["expert"] == "scripted/give_way"                 # not the default (MAPPO) expert
     stale = Cell("truth", {**config, "expert_id": "mappo/give_way-full@000000000000"})
-    res = execute_cell(stale, tmp_path)
+    res = execute_cell(stale, tmp_path, STAGES["truth"])
     assert res["status"] == "failed" and "planned with" in res["error"]
 

@@ -1,6 +1,6 @@
 import numpy as np
 
-from icwm_mj.envs.ground_truth import CausalGraph, ground_truth_graph
+from icwm_mj.discovery.truth import CausalGraph, ground_truth_graph
 from icwm_mj.viz.graphs import save_adjacency
 
 
