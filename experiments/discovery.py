@@ -121,7 +121,7 @@ def truth_figure(env: str, out: Path) -> Path:
         break
     g = ground_truth_graph(env, expert=expert)
     sim = make(env)
-    v = discovery_view(sim.schema, sim.action_schema)
+    v = discovery_view(sim.schema, sim.action_schema, thrust=False)   # the truth measures the raw view
     f = g.sub("fractions", v.names, v.state_names)
     fig, ax = plt.subplots(figsize=(0.45 * len(v.state_names) + 3, 0.35 * len(v.names) + 2),
                            constrained_layout=True)

@@ -56,6 +56,11 @@ class DiscoverySettings:
         heading: how a heading enters the discovery view: ``angle`` (the yaw, computed from
             cos/sin and unwrapped) or ``components`` (the cos/sin columns);
             :func:`icwm_mj.discovery.view.discovery_view`.
+        thrust: the physical view (default): an agent with a heading and a ``forward`` action
+            (two_door) also enters as its world-frame thrust ``agent{i}.fx/fy = forward · (cos,
+            sin)(yaw)``, derived action columns whose rows fold back into forward and the heading
+            (the simulator's force is that product, which a partial correlation cannot see on
+            forward and yaw alone); False: the raw view. No effect in an env without a heading.
         noise, noise_seed: observation noise added before discovery to every continuous view
             state column (position, velocity, heading, controller), N(0, (noise · sd)²) with the
             column's sd, drawn from ``noise_seed``: the simulators are deterministic, and exactly
@@ -86,6 +91,7 @@ class DiscoverySettings:
     max_conds_dim: int | None = 3
     own_past: bool = False
     heading: str = "angle"
+    thrust: bool = True
     noise: float = 0.0
     noise_seed: int = 0
     missing_flag: float = MISSING
@@ -110,6 +116,8 @@ class DiscoverySettings:
             raise ValueError(f"DiscoverySettings.noise: must lie in [0, 1), got {self.noise!r}")
         if self.heading not in ("angle", "components"):
             raise ValueError(f"DiscoverySettings.heading: expected 'angle' or 'components', got {self.heading!r}")
+        if not isinstance(self.thrust, bool):
+            raise ValueError(f"DiscoverySettings.thrust: expected true or false, got {self.thrust!r}")
         if self.ci_test == "gsquared" and not self.discretize:
             raise ValueError("DiscoverySettings.ci_test: gsquared needs discretize=True (continuous state)")
 

@@ -41,7 +41,7 @@ def _truth_mask(truth, dataset, like):
     from icwm_mj.discovery.mask import soft_mask
     from icwm_mj.discovery.view import discovery_view, expand_mask
 
-    view = discovery_view(dataset.schema, dataset.action_schema)
+    view = discovery_view(dataset.schema, dataset.action_schema, thrust=False)   # the truth's inputs
 
     def mask(inputs):
         adj = np.asarray(truth.sub("typical", inputs, view.state_names), bool)

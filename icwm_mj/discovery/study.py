@@ -29,10 +29,11 @@ from icwm_mj.settings import DiscoverySettings, check_args, settings_for
 from .mask import LaggedMask, lagged_mask
 from .metrics import graph_metrics
 from .pcmci import lagged_pc, pcmciplus
-from .view import DiscoveryView, discovery_view, expand_mask
+from .view import DiscoveryView, discovery_view, expand_mask, fold_thrust
 
 __all__ = ["Discovery", "ALGORITHMS", "STUDY_SIGMAS", "METRICS", "discover_dataset", "discover_episodes",
-           "derived_input_mask", "mask_scores", "graph_scores", "observation_noise", "sigma_study", "spearman_table"]
+           "derived_input_mask", "untestable_variables", "mask_scores", "graph_scores", "observation_noise",
+           "sigma_study", "spearman_table"]
 
 ALGORITHMS = ("pcmciplus", "pc")
 STUDY_SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
@@ -49,8 +50,10 @@ class Discovery:
             ``view_names`` (columns constant in the data are left out of the run and listed in
             ``result['dropped']``).
         view_names: the discovery variables (view states then actions).
-        view_mask: mask over view inputs (view states + actions) x view states; a dropped
-            (constant) variable has p = 1.
+        view_mask: mask over the raw view's inputs (view states + actions, ``view.raw_names``)
+            x view states, what graphs are scored on: thrust rows folded into forward and the
+            heading (:func:`icwm_mj.discovery.view.fold_thrust`); a dropped (constant) variable
+            has p = 1.
         mask: the world-model mask over the full inputs (state names + action names) x outputs
             (state names): ``mask.soft`` / ``mask.gate`` are what a model uses.
         seconds: wall time of the discovery call (and of the derived inputs' tests).
@@ -59,6 +62,12 @@ class Discovery:
         view: the discovery view.
         derived_mask: the evidence for the tested derived inputs (:func:`derived_input_mask`),
             over ``view.tested`` x view states.
+        run_mask: the mask over every discovery variable (``view.names``, thrust columns among
+            them) x view states, before folding; equal to ``view_mask`` in the raw view.
+        untestable: view variables the data cannot test, as ``(role, name)`` pairs: ``input``
+            when its value at the steps that have a successor never varies (two_door's blue
+            door: it opens only in the step that ends the episode), ``output`` when its value at
+            the steps that have a predecessor never varies (:func:`untestable_variables`).
     """
 
     result: dict
@@ -70,6 +79,8 @@ class Discovery:
     settings: DiscoverySettings
     view: DiscoveryView
     derived_mask: LaggedMask | None = None
+    run_mask: LaggedMask | None = None
+    untestable: tuple[tuple[str, str], ...] = ()
 
 
 def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: DiscoverySettings) -> dict:
@@ -96,6 +107,9 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     eps = [view.columns(e, names, settings.missing_flag) for e in episodes]
     if settings.noise and not settings.discretize:
         eps = observation_noise(eps, view, settings.noise, settings.noise_seed, settings.missing_flag)
+        if view.thrust:      # the thrust an observer computes from the (noisy) heading it sees
+            eps = [view.with_thrust(e, settings.missing_flag) for e in eps]
+    untestable = untestable_variables(eps, view, settings.missing_flag)
     if settings.discretize:
         from .view import discretize
         eps = discretize(eps, view, cell=settings.cell, threshold_actions=settings.threshold_actions,
@@ -106,7 +120,7 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     res = _run(algorithm, [e[:, keep] for e in eps], run_names, settings)
     res["dropped"] = [n for n in view.names if n not in run_names]
     states = set(view.state_names)
-    ins = [n for n in run_names]
+    ins = list(run_names)
     outs = [n for n in run_names if n in states]
     sub = lagged_mask(res, inputs=ins, outputs=outs, alpha=settings.alpha_level, kappa=settings.kappa,
                       eps=settings.eps, lag=1)
@@ -114,12 +128,38 @@ def discover_episodes(episodes: Sequence[np.ndarray], names: Sequence[str], view
     vin, vout = list(view.names), list(view.state_names)
     p = np.ones((len(vin), len(vout)))
     p[np.ix_([vin.index(n) for n in ins], [vout.index(n) for n in outs])] = sub.p_values
-    view_mask = _mask(vin, vout, p, settings)
+    run_mask = _mask(vin, vout, p, settings)
+    view_mask = fold_thrust(run_mask, view)
     derived = derived_input_mask(episodes, names, view, view_mask, settings, view_episodes=eps)
     seconds = time.perf_counter() - t0
     return Discovery(result=res, view_names=tuple(view.names), view_mask=view_mask,
                      mask=expand_mask(view_mask, view, derived), seconds=seconds, algorithm=algorithm,
-                     settings=settings, view=view, derived_mask=derived)
+                     settings=settings, view=view, derived_mask=derived, run_mask=run_mask,
+                     untestable=untestable)
+
+
+def untestable_variables(episodes: Sequence[np.ndarray], view: DiscoveryView,
+                         missing: float) -> tuple[tuple[str, str], ...]:
+    """The raw view's variables the lag-1 data cannot test, as ``(role, name)``: ``("input", n)``
+    when n's observed values at the steps with a successor (every row but an episode's last) are
+    all equal, ``("output", s)`` when a view state's observed values at the steps with a
+    predecessor (every row but the first) are. An entry of such a row / column is neither found
+    nor missed by any test; :func:`mask_scores` leaves it out of the definite scores (``untestable``).
+    ``episodes``: view columns (``view.names`` order)."""
+    def constant(rows: list[np.ndarray]) -> bool:
+        v = np.concatenate(rows) if rows else np.zeros(0)
+        v = v[v != missing]
+        return not v.size or v.min() == v.max()
+
+    out = []
+    for k, n in enumerate(view.names):
+        if n in view.thrust:
+            continue
+        if constant([e[:-1, k] for e in episodes]):
+            out.append(("input", n))
+        if n in view.state_names and constant([e[1:, k] for e in episodes]):
+            out.append(("output", n))
+    return tuple(out)
 
 
 def _varying_columns(episodes: Sequence[np.ndarray], missing: float) -> list[int]:
@@ -244,15 +284,16 @@ def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",
         if env is None:
             raise ValueError("dataset.manifest: no 'env' field; pass settings explicitly")
         settings = settings_for(env).discovery
-    view = discovery_view(dataset.schema, dataset.action_schema, heading=settings.heading)
+    view = discovery_view(dataset.schema, dataset.action_schema, heading=settings.heading, thrust=settings.thrust)
     episodes, names = dataset.pcmci_episodes(terminal=True, missing=settings.missing_flag)
     return discover_episodes(episodes, names, view, algorithm=algorithm, settings=settings)
 
 
 def graph_scores(discovery: Discovery, truth: Any, *, matrix: str = "typical", **setting: Any) -> dict[str, float]:
-    """:func:`mask_scores` of ``discovery``'s view mask (the discovery view is what graphs are
-    scored on); ``setting`` (env=, obs=, n_agents=) is checked against the truth's."""
-    return mask_scores(discovery.view_mask, truth, matrix=matrix, **setting)
+    """:func:`mask_scores` of ``discovery``'s view mask (the raw discovery view is what graphs are
+    scored on), its untestable variables left out of the definite scores; ``setting`` (env=,
+    obs=, n_agents=) is checked against the truth's."""
+    return mask_scores(discovery.view_mask, truth, matrix=matrix, untestable=discovery.untestable, **setting)
 
 
 def check_setting(truth: Any, **setting: Any) -> None:
@@ -265,7 +306,8 @@ def check_setting(truth: Any, **setting: Any) -> None:
         raise ValueError("truth: measured for another setting (" + "; ".join(bad) + ")")
 
 
-def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting: Any) -> dict[str, float]:
+def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
+                untestable: Sequence[Sequence[str]] = (), **setting: Any) -> dict[str, float]:
     """SHD, spectral and Frobenius distances (binary and soft), normalized spectral distance,
     AUROC and AP of the mask ``m`` (over the discovery view) against ``truth``'s ``matrix``
     (default ``typical``); plus ``true_edges`` and ``found_edges``, and (for a
@@ -274,7 +316,10 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting
     act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
     value at those entries) and, for ``matrix="typical"``, ``*_possible``: the same against the
     ``possible`` graph; ``*_stratified``: against the free-motion edges, with the edges typical only
-    under contact or at a wall or joint limit left out)."""
+    under contact or at a wall or joint limit left out). ``untestable``: ``(role, name)`` pairs
+    (:func:`untestable_variables`) whose rows (``input``) / columns (``output``) the data cannot
+    test: left out of the definite scores too, counted in ``untestable_entries`` (and the truth's
+    edges among them in ``untestable_edges``)."""
     from .metrics import auroc, average_precision
 
     check_setting(truth, **setting)      # env=, obs=, n_agents= of the data the mask came from
@@ -287,6 +332,18 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting
         # (contacts, walls, door toggles): neither a found nor a missed edge there is an error
         frac = truth.sub("fractions", m.inputs, m.outputs)
         keep = ~((frac > 0) & ~np.asarray(true, bool))
+        out["atypical_entries"] = float((~keep).sum())
+        blind = np.zeros_like(keep)
+        for role, name in untestable:
+            if role == "input" and name in m.inputs:
+                blind[m.inputs.index(name)] = True
+            elif role == "output" and name in m.outputs:
+                blind[:, m.outputs.index(name)] = True
+            elif role not in ("input", "output"):
+                raise ValueError(f"untestable: role must be 'input' or 'output', got {role!r}")
+        out["untestable_entries"] = float(blind.sum())
+        out["untestable_edges"] = float((blind & np.asarray(true, bool)).sum())
+        keep &= ~blind
         t, b, sft = np.asarray(true, bool)[keep], m.binary[keep], m.soft[keep]
         out["shd_definite"] = float((t != b).sum())
         # the spectral metric needs the whole matrix: the left-out entries take the truth's value
@@ -310,7 +367,6 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical", **setting
                        auroc_possible=pm["auroc"], true_edges_possible=float(np.asarray(poss, bool).sum()))
         out["auroc_definite"] = auroc(sft[None, :], t[None, :].astype(float))
         out["average_precision_definite"] = average_precision(sft[None, :], t[None, :].astype(float))
-        out["atypical_entries"] = float((~keep).sum())
     return out
 
 
@@ -383,6 +439,7 @@ def sigma_study(env: str, profile: str = "smoke", *, out: str | Path | None = No
                    "algorithm": a, "profile": profile, "transitions": int(ds.n_transitions),
                    "episodes": int(ds.n_episodes), "expert": ds.manifest.get("expert_id"),
                    "seconds": d.seconds, "dropped": d.result["dropped"],
+                   "untestable": [f"{role}:{name}" for role, name in d.untestable],
                    **made_with, **graph_scores(d, truths[obs], env=env, obs=obs, n_agents=n)}
             if out is not None:
                 from icwm_mj.io import atomic_write_text

@@ -27,13 +27,24 @@ tags, and the way a mask over it extends to every model input and output.
   position drives anything, while the simulator never reads it).
 * **static** (``dynamic=False``, e.g. a door's closed position): constant within a layout; no
   edges in or out.
+* **thrust** (derived *action* columns, ``thrust=True``, the default; only where an agent has a
+  heading and a ``forward`` action, i.e. two_door): the world-frame force of agent i,
+  ``agent{i}.fx = forward · cos(yaw)``, ``agent{i}.fy = forward · sin(yaw)``. The simulator pushes
+  an agent along its heading, a product of an action and a periodic function of the angle with no
+  linear part when ``forward`` is symmetric about 0, so a partial correlation cannot see
+  ``yaw -> v``; it can see ``fx -> vx``. The thrust columns are discovery variables (PCMCI+ gets
+  them) but no model input: :func:`fold_thrust` gives each of ``forward`` and ``yaw`` the rows of
+  the thrust columns computed from it (p = min), so a found ``fx -> vx`` opens ``forward -> vx``
+  and ``yaw -> vx`` by definition. Graphs are scored on the folded mask (the raw view's inputs,
+  which the ground truth measures). ``thrust=False`` is the raw view.
 
 :func:`expand_mask` turns a mask over the view into one over the full model inputs (state
 names + action names) x outputs (state names): a tested derived input takes its row from the
 evidence mask it is given (``derived``); a heading component (cos/sin, a reparametrization of
 the hinge angle, not an observation of something else) carries its angle's row; a derived
 output d has the parents of what it is computed from (``Γ[i, d] = max_s Γ[i, s]``); static
-variables get p = 1 (Γ ≈ 0) in both roles. ``inherit=True`` gives a tested input its sources'
+variables get p = 1 (Γ ≈ 0) in both roles; thrust rows are folded into their sources first.
+``inherit=True`` gives a tested input its sources'
 row (p = min over them) instead: the old rule, kept to measure what the evidence changes.
 """
 
@@ -50,7 +61,7 @@ from icwm_mj.envs.schema import Schema
 from .mask import LaggedMask, soft_mask
 
 __all__ = ["VIEW_TAGS", "DERIVED_TAGS", "DiscoveryView", "discovery_view", "expand_mask",
-           "expand_matrix", "discretize"]
+           "expand_matrix", "fold_thrust", "discretize"]
 
 VIEW_TAGS = ("position", "velocity", "heading", "door", "controller")
 DERIVED_TAGS = ("goal", "lidar", "relative")
@@ -71,6 +82,10 @@ class DiscoveryView:
             angle is computed from them, unwrapped along each episode; see :meth:`columns`).
         tested: derived inputs (tags :data:`DERIVED_TAGS`) whose gate comes from a test of the
             input itself given its sources, in schema order.
+        thrust: derived action column ``agent{i}.fx`` / ``.fy`` -> ``(forward action, heading)``
+            it is computed from (``forward · cos`` / ``forward · sin`` of the heading angle, or of
+            the heading's cos / sin column itself under ``heading="components"``); empty in the
+            raw view.
     """
 
     state_names: tuple[str, ...]
@@ -81,10 +96,17 @@ class DiscoveryView:
     tags: dict[str, str] = dataclasses.field(default_factory=dict)
     angles: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
     tested: tuple[str, ...] = ()
+    thrust: dict[str, tuple[str, str]] = dataclasses.field(default_factory=dict)
 
     @property
     def names(self) -> tuple[str, ...]:
-        """The discovery variables: view states then actions (the columns handed to PCMCI+)."""
+        """The discovery variables: view states, actions, then the thrust columns (the columns
+        handed to PCMCI+)."""
+        return self.state_names + self.action_names + tuple(self.thrust)
+
+    @property
+    def raw_names(self) -> tuple[str, ...]:
+        """View states then actions: the inputs graphs are scored on (thrust folded back)."""
         return self.state_names + self.action_names
 
     @property
@@ -98,26 +120,47 @@ class DiscoveryView:
         hinge angle up to a multiple of 2π), ``missing`` where its components are; an angle
         column already among ``names`` is taken as it is."""
         pos = {n: k for k, n in enumerate(names)}
-        absent = [n for n in self.names if n not in pos and n not in self.angles]
+        absent = [n for n in self.names if n not in pos and n not in self.angles and n not in self.thrust]
         absent += [c for n in self.angles if n not in pos for c in self.angles[n] if c not in pos]
         if absent:
             raise KeyError(f"episodes lack discovery-view columns {absent}")
         ep = np.asarray(episode, dtype=np.float64)
         out = np.empty((ep.shape[0], len(self.names)))
+        computed = []
         for k, n in enumerate(self.names):
             if n in pos:
                 out[:, k] = ep[:, pos[n]]
+                continue
+            if n in self.thrust:
+                computed.append(n)
                 continue
             c, s = ep[:, pos[self.angles[n][0]]], ep[:, pos[self.angles[n][1]]]
             seen = (c != missing) & (s != missing)
             out[:, k] = missing
             out[seen, k] = np.unwrap(np.arctan2(s[seen], c[seen]))
-        return out
+        return self.with_thrust(out, missing, computed)
+
+    def with_thrust(self, view_episode: np.ndarray, missing: float,
+                    which: Sequence[str] | None = None) -> np.ndarray:
+        """``view_episode`` (columns :attr:`names`) with its thrust columns (``which``, default all)
+        recomputed from its own forward and heading columns (e.g. after observation noise on the
+        heading: the thrust is what an observer computes from the heading it sees); ``missing``
+        where either is. Modified in place and returned."""
+        ix = {n: k for k, n in enumerate(self.names)}
+        for n in (self.thrust if which is None else which):
+            f, h = (view_episode[:, ix[q]] for q in self.thrust[n])
+            if self.thrust[n][1] in self.angles:   # an angle: cos / sin of it
+                h = np.where(h == missing, missing, (np.cos if n.endswith(".fx") else np.sin)(h))
+            seen = (f != missing) & (h != missing)
+            view_episode[:, ix[n]] = np.where(seen, f * h, missing)
+        return view_episode
 
     def sources(self, name: str) -> tuple[str, ...]:
         """The view variables behind model variable ``name`` (itself for a view variable)."""
         if name in self.derived:
             return self.derived[name]
+        if name in self.thrust:
+            return self.thrust[name]
         if name in self.static:
             return ()
         if name in self.state_names or name in self.action_names:
@@ -125,12 +168,16 @@ class DiscoveryView:
         raise KeyError(f"{name!r}: not a variable of this view's schemas")
 
 
-def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "angle") -> DiscoveryView:
+def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "angle",
+                   thrust: bool = True) -> DiscoveryView:
     """The discovery view of an env's state and action schemas (see the module doc).
 
     ``heading="angle"`` (default) puts an agent's heading into the view as its yaw angle
     ``agent{i}.yaw`` (the hinge's physical state, computed from the ``.cos``/``.sin`` pair, which
     become derived from it); ``"components"`` keeps the cos/sin columns themselves.
+    ``thrust=True`` (default; the physical view) adds each headed agent's world-frame thrust
+    ``agent{i}.fx/fy`` as derived action columns (an env without a heading and a ``forward``
+    action gets none); ``False`` is the raw view.
     """
     if heading not in ("angle", "components"):
         raise ValueError(f"heading: expected 'angle' or 'components', got {heading!r}")
@@ -175,8 +222,24 @@ def discovery_view(schema: Schema, action_schema: Schema, *, heading: str = "ang
     tags = {v.name: v.tag for v in schema if v.name in names}
     tags.update({yaw: "heading" for yaw in angles})
     tags.update({a: "action" for a in action_schema.names})
+    force = {}
+    if thrust:
+        for a in action_schema.names:
+            agent, _, label = a.rpartition(".")
+            if label != "forward":
+                continue
+            if f"{agent}.yaw" in angles:
+                force[f"{agent}.fx"] = (a, f"{agent}.yaw")
+                force[f"{agent}.fy"] = (a, f"{agent}.yaw")
+            elif {f"{agent}.cos", f"{agent}.sin"} <= names:
+                force[f"{agent}.fx"] = (a, f"{agent}.cos")
+                force[f"{agent}.fy"] = (a, f"{agent}.sin")
+        clash = sorted(set(force) & (names_all | set(action_schema.names)))
+        if clash:
+            raise ValueError(f"thrust columns {clash}: already variables of the schemas")
+        tags.update({f: "action" for f in force})
     return DiscoveryView(tuple(view), tuple(action_schema.names), derived, tuple(static),
-                         tuple(schema.names), tags, angles, tuple(tested))
+                         tuple(schema.names), tags, angles, tuple(tested), force)
 
 
 def discretize(episodes: Sequence[np.ndarray], view: DiscoveryView, *, cell: float,
@@ -251,14 +314,39 @@ def expand_matrix(values: np.ndarray, view_inputs: Sequence[str], view_outputs: 
     return out
 
 
+def fold_thrust(mask: LaggedMask, view: DiscoveryView) -> LaggedMask:
+    """A mask over the view's inputs (``view.names``, thrust columns among them) folded onto the
+    raw view's (``view.raw_names``): each source of a thrust column (its ``forward`` action and its
+    heading) takes, per output, the smallest p of its own row and of the rows of the thrust columns
+    computed from it (``fx = forward · cos yaw`` acts on vx -> so do forward and yaw). A mask
+    without thrust rows is returned as it is (rows reordered to ``view.raw_names`` if needed)."""
+    if not any(n in view.thrust for n in mask.inputs):
+        return mask
+    ix = {n: k for k, n in enumerate(mask.inputs)}
+    p = np.asarray(mask.p_values, dtype=np.float64)
+    rows = []
+    for n in view.raw_names:
+        via = [ix[t] for t, src in view.thrust.items() if n in src and t in ix]
+        rows.append(np.min(p[[ix[n], *via]], axis=0))
+    p = np.array(rows)
+    soft = soft_mask(p, mask.alpha, mask.kappa, mask.eps)
+    binary = p <= mask.alpha
+    for a in (p, soft, binary):
+        a.setflags(write=False)
+    return LaggedMask(inputs=view.raw_names, outputs=mask.outputs, p_values=p, soft=soft, binary=binary,
+                      alpha=mask.alpha, kappa=mask.kappa, eps=mask.eps, lag=mask.lag)
+
+
 def expand_mask(mask: LaggedMask, view: DiscoveryView, derived: LaggedMask | None = None, *,
                 inherit: bool = False) -> LaggedMask:
-    """The world-model mask over the full inputs x outputs from a mask over the view.
+    """The world-model mask over the full inputs x outputs from a mask over the view (with or
+    without its thrust rows: they are folded into forward and the heading first, :func:`fold_thrust`).
 
     ``derived``: the evidence for the tested derived inputs (rows ``view.tested`` or a superset,
     columns ``mask.outputs``), e.g. :func:`icwm_mj.discovery.study.derived_input_mask` or a ground
     truth's rows; a tested input it lacks is an error unless ``inherit`` (sources' p, the old rule).
     """
+    mask = fold_thrust(mask, view)
     rows = {}
     if not inherit:
         have = set(derived.inputs) if derived is not None else set()

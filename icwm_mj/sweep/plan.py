@@ -74,6 +74,18 @@ def _spec_dict(**kw: Any) -> dict[str, Any]:
     return CollectSpec(**kw).to_dict()     # ζ fields only when not uniform: the keys of uniform data stay
 
 
+def discovery_view_key(env: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``{"view": "physical"}`` where the env's discovery runs on the physical view (thrust columns:
+    an agent with a heading and a ``forward`` action, under the profile's settings), else ``{}``:
+    the discovery cells of the other envs keep their keys, two_door's change with its masks."""
+    from icwm_mj.settings import settings_for
+    from icwm_mj.sweep.stages import discovery_settings
+
+    cls = settings_for(env).sim_class()
+    headed = bool(cls.physics().heading) and "forward" in cls.action_labels
+    return {"view": "physical"} if headed and discovery_settings(env, overrides).thrust else {}
+
+
 def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
     kinds = list(profile.models) if sigma in profile.sigmas else []
     if sigma == 0.0:
@@ -139,11 +151,13 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         plan.add(Cell("baseline", bcfg, {"train": data, **evals},
                                       label=f"baselines {env}/{obs}/{regime.name}/r{rep}/σ={sigma}", tags=tags))
                         masks = {}
+                        view_key = discovery_view_key(env, p.discovery)
                         n_disc = min(n, p.discovery_max_transitions) if p.discovery_max_transitions else n
                         for alg in p.algorithms:
                             masks[alg] = plan.add(Cell(
                                 "discovery", {"algorithm": alg, "settings": dict(p.discovery), "version": 2,
-                                              "max_transitions": p.discovery_max_transitions, "_units": n_disc},
+                                              "max_transitions": p.discovery_max_transitions, "_units": n_disc,
+                                              **view_key},
                                 {"data": data},
                                 label=f"{alg} {env}/{obs}/{regime.name}/r{rep}/σ={sigma}",
                                 tags={**tags, "algorithm": alg}))

@@ -161,6 +161,9 @@ def stage_discovery(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[s
     disc = discover_dataset(ds, algorithm=c["algorithm"], settings=settings)
     save_cell_mask(folder / "mask.npz", disc.mask)
     save_cell_mask(folder / "view_mask.npz", disc.view_mask)
+    if disc.run_mask is not None and disc.run_mask.inputs != disc.view_mask.inputs:
+        save_cell_mask(folder / "run_mask.npz", disc.run_mask)      # thrust rows before folding
+    atomic_write_text(folder / "untestable.json", json.dumps([list(u) for u in disc.untestable]))
     return {"discovery_seconds": disc.seconds, "settings": dataclasses.asdict(settings),
             "edges": int(np.asarray(disc.mask.binary).sum())}
 
@@ -174,8 +177,10 @@ def stage_score(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
     data_key = json.loads((inputs["discovery"] / "config.json").read_text())["inputs"]["data"]
     spec = json.loads((inputs["discovery"].parents[1] / "dataset" / data_key / "config.json").read_text())
     spec = spec["config"]["spec"]       # the setting of the data the mask was discovered on
+    blind = inputs["discovery"] / "untestable.json"     # absent in a cell made before it was written
+    untestable = [tuple(u) for u in json.loads(blind.read_text())] if blind.exists() else []
     scores = mask_scores(view_mask, truth, matrix=cell.config["matrix"], env=spec["env"], obs=spec["obs"],
-                         n_agents=spec["n_agents"])
+                         n_agents=spec["n_agents"], untestable=untestable)
     scores = {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in scores.items()}
     atomic_write_text(folder / "scores.json", json.dumps(scores, indent=1, default=float))
     return {"graph_error": scores.get("normalized_spectral"), "shd": scores.get("shd")}
