@@ -151,3 +151,67 @@ def test_observation_noise_is_seeded_and_leaves_doors_actions_and_missing_alone(
     assert not np.array_equal(eps[0], a[0]) and eps[0][5, v.names.index("agent1.x")] == -99.0  # input untouched
     with pytest.raises(ValueError, match="noise"):
         DiscoverySettings(noise=-0.1)
+
+
+@pytest.fixture(scope="module")
+def two_door_99():
+    spec = CollectSpec("two_door", "train", "full", None, 0.99, transitions=20_000, seed=11, batch=64)
+    return collect(spec, load_expert("two_door"), progress=False)
+
+
+def _open(mask, name):
+    return [o for o, b in zip(mask.outputs, mask.binary[mask.inputs.index(name)]) if b]
+
+
+def test_physical_view_finds_thrust_and_opens_yaw_to_velocity(two_door_99):
+    import dataclasses
+
+    s = settings_for("two_door").discovery
+    assert s.thrust is True                               # the physical view is the default
+    phys = discover_dataset(two_door_99, "pcmciplus")
+    raw = discover_dataset(two_door_99, "pcmciplus", dataclasses.replace(s, thrust=False))
+    # PCMCI+ sees the world-frame force: fx -> vx and fy -> vy for both agents, not fx -> vy
+    for i in (0, 1):
+        assert f"agent{i}.vx" in _open(phys.run_mask, f"agent{i}.fx") and f"agent{i}.vy" in _open(phys.run_mask, f"agent{i}.fy")
+        assert f"agent{i}.vy" not in _open(phys.run_mask, f"agent{i}.fx")
+    # folded by definition: yaw -> vx, vy and forward -> vx, vy; on the raw view yaw drives only itself
+    assert set(_open(phys.view_mask, "agent0.yaw")) >= {"agent0.vx", "agent0.vy", "agent0.yaw"}
+    assert set(_open(phys.view_mask, "agent0.forward")) >= {"agent0.vx", "agent0.vy"}
+    assert _open(raw.view_mask, "agent0.yaw") == _open(raw.run_mask, "agent0.yaw") == ["agent0.yaw"]
+    assert phys.view_mask.inputs == raw.view_mask.inputs == raw.run_mask.inputs      # scored on the raw view
+    # the model mask's rows come from forward and the heading's cos / sin; no model input is a thrust column
+    m = phys.mask
+    assert m.inputs == two_door_99.schema.names + two_door_99.action_schema.names
+    assert {"agent0.vx", "agent0.vy"} <= set(_open(m, "agent0.cos")) and "agent0.vx" not in _open(raw.mask, "agent0.cos")
+    # the blue door never opens in these 20,000 near-random transitions: untestable as input and output
+    assert phys.untestable == raw.untestable == (("input", "door_blue.state"), ("output", "door_blue.state"))
+
+
+class _Truth:
+    """A two-variable truth with the interface mask_scores reads (typical / fractions / possible)."""
+    meta = {}
+    counts_free = None
+
+    def __init__(self, inputs, outputs, typical):
+        self.inputs, self.outputs, self.t = inputs, outputs, np.asarray(typical, float)
+
+    def sub(self, matrix, inputs, outputs):
+        return self.t.astype(bool) if matrix in ("typical", "possible") else self.t
+
+
+def test_untestable_entries_leave_the_definite_scores():
+    from icwm_mj.discovery.mask import LaggedMask, soft_mask
+    from icwm_mj.discovery.study import mask_scores
+
+    ins, outs = ("a", "door", "u"), ("a", "door")
+    truth = _Truth(ins, outs, [[1, 0], [0, 1], [1, 0]])           # door -> door persists
+    p = np.array([[1e-9, 1.0], [1.0, 1.0], [1e-9, 1.0]])          # found all but door -> door
+    m = LaggedMask(ins, outs, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
+    every = mask_scores(m, truth)
+    blind = mask_scores(m, truth, untestable=[("input", "door")])
+    assert every["shd_definite"] == 1 and every["untestable_entries"] == 0
+    assert blind["shd_definite"] == 0 and blind["untestable_entries"] == 2 and blind["untestable_edges"] == 1
+    assert blind["auroc_definite"] == 1.0 and blind["shd"] == every["shd"] == 1      # typical scores unchanged
+    assert mask_scores(m, truth, untestable=[("output", "door")])["untestable_entries"] == 3
+    with pytest.raises(ValueError, match="role"):
+        mask_scores(m, truth, untestable=[("row", "door")])

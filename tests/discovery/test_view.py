@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from icwm_mj.discovery.mask import LaggedMask, soft_mask
-from icwm_mj.discovery.view import discovery_view, expand_mask
+from icwm_mj.discovery.view import discovery_view, expand_mask, fold_thrust
 from icwm_mj.envs.registry import make
 from icwm_mj.envs.schema import Schema, Var
 
@@ -26,7 +26,7 @@ def test_give_way_and_two_door_views():
     v = discovery_view(sim.schema, sim.action_schema)
     assert v.derived == {"rel.dx": ("agent0.x", "agent1.x"), "rel.dy": ("agent0.y", "agent1.y")}
     sim = make("two_door")
-    v = discovery_view(sim.schema, sim.action_schema)
+    v = discovery_view(sim.schema, sim.action_schema, thrust=False)     # the raw view
     assert "door_red.state" in v.state_names and "agent1.vyaw" in v.state_names
     assert set(v.static) == {"door_red.x", "door_red.y", "door_blue.x", "door_blue.y"}
     # the heading enters as its angle; cos/sin are derived from it
@@ -34,7 +34,7 @@ def test_give_way_and_two_door_views():
     assert v.angles == {"agent0.yaw": ("agent0.cos", "agent0.sin"), "agent1.yaw": ("agent1.cos", "agent1.sin")}
     assert v.derived["agent1.sin"] == ("agent1.yaw",) and v.tags["agent0.yaw"] == "heading"
     assert len(v.names) == 14 + 6
-    comp = discovery_view(sim.schema, sim.action_schema, heading="components")
+    comp = discovery_view(sim.schema, sim.action_schema, heading="components", thrust=False)
     assert len(comp.names) == 16 + 6 and "agent0.cos" in comp.state_names and comp.angles == {}
     with pytest.raises(ValueError, match="heading"):
         discovery_view(sim.schema, sim.action_schema, heading="quaternion")
@@ -114,7 +114,7 @@ def test_expanded_mask_gates_derived_inputs_by_evidence_and_outputs_by_definitio
 
 def test_static_variables_are_closed():
     sim = make("two_door")
-    v = discovery_view(sim.schema, sim.action_schema)
+    v = discovery_view(sim.schema, sim.action_schema, thrust=False)    # the raw view: yaw's row is its own
     p = np.full((len(v.names), len(v.state_names)), 1e-9)
     m = _view_mask(v, p)
     assert v.tested == ()
@@ -151,3 +151,74 @@ def test_discretized_two_door_view_is_minigrid_like():
     vx = d[:, v.names.index("agent1.vx")]
     assert vx[7] == -99.0 and set(np.unique(np.delete(vx, 7))) == {0, 1, 2}
     assert np.array_equal(d[:, v.names.index("door_red.state")], ep[:, v.names.index("door_red.state")])
+
+
+def test_physical_view_adds_world_frame_thrust_of_headed_agents_only():
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)                   # default: the physical view
+    raw = discovery_view(sim.schema, sim.action_schema, thrust=False)
+    assert v.thrust == {"agent0.fx": ("agent0.forward", "agent0.yaw"), "agent0.fy": ("agent0.forward", "agent0.yaw"),
+                        "agent1.fx": ("agent1.forward", "agent1.yaw"), "agent1.fy": ("agent1.forward", "agent1.yaw")}
+    assert len(v.names) == 14 + 6 + 4 and v.names[-4:] == ("agent0.fx", "agent0.fy", "agent1.fx", "agent1.fy")
+    # the raw view is unchanged: the same states, actions and model inputs, no thrust columns
+    assert raw.thrust == {} and raw.names == v.raw_names == raw.raw_names and len(raw.names) == 14 + 6
+    assert v.inputs == raw.inputs == sim.schema.names + sim.action_schema.names   # models never see fx / fy
+    assert v.tags["agent1.fy"] == "action" and v.sources("agent0.fx") == ("agent0.forward", "agent0.yaw")
+    comp = discovery_view(sim.schema, sim.action_schema, heading="components")
+    assert comp.thrust["agent0.fy"] == ("agent0.forward", "agent0.sin")
+    nav = make("navigation", n_agents=2)                                  # no heading: nothing added
+    assert discovery_view(nav.schema, nav.action_schema).thrust == {}
+
+
+def test_thrust_columns_are_forward_times_heading():
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    names = sim.schema.names + sim.action_schema.names
+    rng = np.random.default_rng(3)
+    yaw, fwd = rng.uniform(-3, 3, 30), rng.uniform(-1, 1, 30)
+    ep = np.zeros((30, len(names)))
+    ep[:, names.index("agent0.cos")], ep[:, names.index("agent0.sin")] = np.cos(yaw), np.sin(yaw)
+    ep[:, names.index("agent1.cos")] = 1.0
+    ep[:, names.index("agent0.forward")] = fwd
+    ep[:, names.index("agent1.forward")] = 0.5
+    ep[-1, len(sim.schema):] = -99.0                      # the terminal frame: actions missing
+    cols = v.columns(ep, names, -99.0)
+    fx, fy = cols[:, v.names.index("agent0.fx")], cols[:, v.names.index("agent0.fy")]
+    assert np.allclose(fx[:-1], fwd[:-1] * np.cos(yaw[:-1])) and np.allclose(fy[:-1], fwd[:-1] * np.sin(yaw[:-1]))
+    assert fx[-1] == fy[-1] == -99.0
+    assert np.allclose(cols[:-1, v.names.index("agent1.fx")], 0.5) and np.allclose(cols[:-1, v.names.index("agent1.fy")], 0)
+    # recomputed from the view's own (e.g. noisy) heading
+    noisy = cols.copy()
+    noisy[:, v.names.index("agent0.yaw")] += 0.1
+    v.with_thrust(noisy, -99.0)
+    assert np.allclose(noisy[:-1, v.names.index("agent0.fx")], fwd[:-1] * np.cos(yaw[:-1] + 0.1))
+
+
+def test_thrust_rows_fold_back_into_forward_and_yaw_by_definition():
+    sim = make("two_door")
+    v = discovery_view(sim.schema, sim.action_schema)
+    ix = {n: k for k, n in enumerate(v.names)}
+    ox = {n: k for k, n in enumerate(v.state_names)}
+    p = np.ones((len(v.names), len(v.state_names)))
+    p[ix["agent0.fx"], ox["agent0.vx"]] = 1e-6            # what PCMCI+ finds: fx -> vx, fy -> vy
+    p[ix["agent0.fy"], ox["agent0.vy"]] = 1e-5
+    p[ix["agent0.forward"], ox["agent0.vx"]] = 0.3        # forward alone: explained by fx, fy
+    p[ix["agent0.vyaw"], ox["agent0.yaw"]] = 1e-8
+    folded = fold_thrust(_view_mask(v, p), v)
+    assert folded.inputs == v.raw_names and folded.outputs == v.state_names
+    fi = {n: k for k, n in enumerate(folded.inputs)}
+    for src in ("agent0.forward", "agent0.yaw"):          # both sources of fx / fy get their rows
+        assert folded.p_values[fi[src], ox["agent0.vx"]] == 1e-6 and folded.p_values[fi[src], ox["agent0.vy"]] == 1e-5
+    assert folded.binary.sum() == 5                      # forward, yaw -> vx, vy, and vyaw -> yaw
+    assert not folded.binary[fi["agent1.forward"]].any() and not folded.binary[fi["agent0.turn"]].any()
+    # the model mask: forward and the heading's cos / sin (from yaw) open vx, vy; the models never see fx
+    full = expand_mask(_view_mask(v, p), v)
+    assert full.inputs == sim.schema.names + sim.action_schema.names and "agent0.fx" not in full.inputs
+    mi, mo = {n: k for k, n in enumerate(full.inputs)}, {n: k for k, n in enumerate(full.outputs)}
+    for src in ("agent0.forward", "agent0.cos", "agent0.sin"):
+        assert full.p_values[mi[src], mo["agent0.vx"]] == 1e-6 and full.binary[mi[src], mo["agent0.vy"]]
+    assert np.array_equal(expand_mask(folded, v).p_values, full.p_values)   # folded first or by expand_mask
+    raw = discovery_view(sim.schema, sim.action_schema, thrust=False)
+    rm = _view_mask(raw, p[[ix[n] for n in raw.names]])
+    assert fold_thrust(rm, raw) is rm                     # the raw view has nothing to fold
+    assert not expand_mask(rm, raw).binary[mi["agent0.cos"], mo["agent0.vx"]]
