@@ -172,7 +172,8 @@ def test_physical_view_finds_thrust_and_opens_yaw_to_velocity(two_door_99):
     raw = discover_dataset(two_door_99, "pcmciplus", dataclasses.replace(s, thrust=False))
     # PCMCI+ sees the world-frame force: fx -> vx and fy -> vy for both agents, not fx -> vy
     for i in (0, 1):
-        assert f"agent{i}.vx" in _open(phys.run_mask, f"agent{i}.fx") and f"agent{i}.vy" in _open(phys.run_mask, f"agent{i}.fy")
+        assert f"agent{i}.vx" in _open(phys.run_mask, f"agent{i}.fx")
+        assert f"agent{i}.vy" in _open(phys.run_mask, f"agent{i}.fy")
         assert f"agent{i}.vy" not in _open(phys.run_mask, f"agent{i}.fx")
     # folded by definition: yaw -> vx, vy and forward -> vx, vy; on the raw view yaw drives only itself
     assert set(_open(phys.view_mask, "agent0.yaw")) >= {"agent0.vx", "agent0.vy", "agent0.yaw"}
@@ -182,7 +183,8 @@ def test_physical_view_finds_thrust_and_opens_yaw_to_velocity(two_door_99):
     # the model mask's rows come from forward and the heading's cos / sin; no model input is a thrust column
     m = phys.mask
     assert m.inputs == two_door_99.schema.names + two_door_99.action_schema.names
-    assert {"agent0.vx", "agent0.vy"} <= set(_open(m, "agent0.cos")) and "agent0.vx" not in _open(raw.mask, "agent0.cos")
+    assert {"agent0.vx", "agent0.vy"} <= set(_open(m, "agent0.cos"))
+    assert "agent0.vx" not in _open(raw.mask, "agent0.cos")
     # the blue door never opens in these 20,000 near-random transitions: untestable as input and output
     assert phys.untestable == raw.untestable == (("input", "door_blue.state"), ("output", "door_blue.state"))
 

@@ -186,7 +186,8 @@ def test_thrust_columns_are_forward_times_heading():
     fx, fy = cols[:, v.names.index("agent0.fx")], cols[:, v.names.index("agent0.fy")]
     assert np.allclose(fx[:-1], fwd[:-1] * np.cos(yaw[:-1])) and np.allclose(fy[:-1], fwd[:-1] * np.sin(yaw[:-1]))
     assert fx[-1] == fy[-1] == -99.0
-    assert np.allclose(cols[:-1, v.names.index("agent1.fx")], 0.5) and np.allclose(cols[:-1, v.names.index("agent1.fy")], 0)
+    assert np.allclose(cols[:-1, v.names.index("agent1.fx")], 0.5)
+    assert np.allclose(cols[:-1, v.names.index("agent1.fy")], 0)
     # recomputed from the view's own (e.g. noisy) heading
     noisy = cols.copy()
     noisy[:, v.names.index("agent0.yaw")] += 0.1

@@ -55,3 +55,12 @@ def test_truth_cell_samples_with_its_pinned_expert(tmp_path, monkeypatch):
     res = execute_cell(stale, tmp_path)
     assert res["status"] == "failed" and "planned with" in res["error"]
 
+
+
+def test_physical_view_keys_only_two_door_discovery_cells_apart(tiny_profile_file):
+    from icwm_mj.sweep.plan import discovery_view_key
+
+    assert discovery_view_key("two_door", {}) == {"view": "physical"}       # fx, fy change its masks
+    assert discovery_view_key("two_door", {"thrust": False}) == {}          # the raw view: the old key
+    assert discovery_view_key("give_way", {}) == discovery_view_key("navigation", {}) == {}   # no heading
+    assert all("view" not in c.config for c in _plan(tiny_profile_file).select("discovery"))
