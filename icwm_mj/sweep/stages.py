@@ -8,7 +8,8 @@ stage          inputs                                  artifacts
 =============  =====================================  ==========================================
 ``dataset``    —                                       ``data.arrow`` + ``data.json`` (collect)
 ``truth``      —                                       ``truth.json`` (ground-truth graph)
-``discovery``  ``data``                                ``mask.npz``, ``view_mask.npz``
+``discovery``  ``data``                                ``mask.npz``, ``view_mask.npz``, ``untestable.json``
+                                                       (``run_mask.npz``: thrust rows, physical view)
 ``score``      ``discovery``, ``truth``                ``scores.json`` (graph metrics)
 ``model``      ``train``, ``mask`` (masked kinds)      ``model/`` checkpoint (K-member ensemble)
 ``baseline``   ``train``, one per evaluation set       ``rows.json`` (persistence, linear)
