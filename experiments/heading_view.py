@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
 
     from icwm_mj.collect.datasets import CollectSpec, collect_to
     from icwm_mj.discovery.study import discover_dataset, mask_scores
-    from icwm_mj.envs.ground_truth import ground_truth_graph
+    from icwm_mj.discovery.truth import ground_truth_graph
     from icwm_mj.experts import load_expert
     from icwm_mj.settings import settings_for
 
