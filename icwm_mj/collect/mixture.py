@@ -10,6 +10,7 @@ and a (B, n_agents) flag saying which agents acted randomly, so datasets record 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Callable, Protocol
 
 import numpy as np
@@ -152,19 +153,29 @@ class SigmaMixture:
     would draw fresh observation noise).
     """
 
-    def __init__(self, expert: Expert, sigma: float, rng: np.random.Generator,
+    def __init__(self, expert: Expert, sigma: "float | Sequence[float]", rng: np.random.Generator,
                  zeta: "Zeta | TargetedZeta | None" = None):
-        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= float(sigma) <= 1.0:
+        if isinstance(sigma, (list, tuple, np.ndarray)):       # one σ per world (the ground truth's states)
+            per_world = np.asarray(sigma, dtype=np.float64)
+            if per_world.ndim != 1 or not per_world.size or not ((per_world >= 0) & (per_world <= 1)).all():
+                raise ValueError(f"sigma: per-world values must be a non-empty 1-D sequence in [0, 1], got {sigma!r}")
+        elif isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= float(sigma) <= 1.0:
             raise ValueError(f"sigma must be a number in [0, 1], got {sigma!r}")
+        else:
+            per_world = None
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
         self.expert = expert
-        self.sigma = float(sigma)
+        self.sigma = per_world if per_world is not None else float(sigma)
         self.rng = rng
         self.zeta = zeta if zeta is not None else Zeta("uniform", 0, rng)
         self.needs_state = isinstance(self.zeta, TargetedZeta)
+        if per_world is not None and self.needs_state:
+            raise ValueError("sigma: a targeted ζ takes one σ, not one per world")
         kind = "" if self.zeta.kind == "uniform" else f", zeta={self.zeta.id}"
-        self.id = f"sigma-mixture({expert.id}, sigma={self.sigma:g}{kind})"
+        label = f"{self.sigma:g}" if per_world is None else "per-world(" + ",".join(
+            f"{v:g}" for v in per_world) + ")"
+        self.id = f"sigma-mixture({expert.id}, sigma={label}{kind})"
 
     def _expert(self, obs: np.ndarray, sim: Sim) -> np.ndarray:
         shape = (sim.B, sim.n_agents, sim.action_dim)
@@ -175,7 +186,12 @@ class SigmaMixture:
 
     def __call__(self, obs: np.ndarray, sim: Sim, state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         shape = (sim.B, sim.n_agents)
-        coin = self.rng.random(shape) < self.sigma
+        sigma = self.sigma
+        if isinstance(sigma, np.ndarray):
+            if sigma.size != sim.B:
+                raise ValueError(f"sigma: {sigma.size} per-world values for {sim.B} worlds")
+            sigma = sigma[:, None]
+        coin = self.rng.random(shape) < sigma
         if isinstance(self.zeta, TargetedZeta):
             if state is None:
                 raise ValueError("state: a targeted ζ needs the collector's current state (B, n_state)")
@@ -185,7 +201,7 @@ class SigmaMixture:
             chosen = self.zeta.choose(np.asarray(state, dtype=np.float64), coin, expert)
             return np.where(coin[..., None], chosen, expert), coin
         uniform = self.zeta(shape + (sim.action_dim,))
-        if self.sigma >= 1.0:
+        if np.all(self.sigma >= 1.0):
             return uniform, np.ones(shape, bool)
         return np.where(coin[..., None], uniform, self._expert(obs, sim)), coin
 

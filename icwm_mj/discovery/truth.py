@@ -50,6 +50,7 @@ import numpy as np
 from scipy.stats import circstd
 from tqdm.auto import tqdm
 
+from icwm_mj.collect.mixture import SigmaMixture
 from icwm_mj.discovery.view import discovery_view
 from icwm_mj.envs.core import Sim
 from icwm_mj.envs.registry import make
@@ -180,21 +181,16 @@ class CausalGraph:
 
 
 class _MixtureStates:
-    """Worlds running the env's default expert in a σ-mixture, one σ per world."""
+    """Worlds running the env's default expert in the collection's σ-mixture
+    (:class:`icwm_mj.collect.mixture.SigmaMixture`, uniform ζ), one σ per world."""
 
     def __init__(self, sim: Sim, rng: np.random.Generator, sigmas: Sequence[float], expert: Any):
-        self.sim, self.rng = sim, rng
-        self.sigma = np.resize(np.asarray(sigmas, float), sim.B)
-        self.expert = expert
+        self.sim = sim
+        self.mixture = SigmaMixture(expert, np.resize(np.asarray(sigmas, float), sim.B), rng)
         self.state = sim.reset()
 
     def actions(self) -> np.ndarray:
-        sim = self.sim
-        shape = (sim.B, sim.n_agents)
-        coin = self.rng.random(shape) < self.sigma[:, None]
-        uniform = self.rng.uniform(-1.0, 1.0, shape + (sim.action_dim,))
-        expert = np.asarray(self.expert.act(sim.observations(self.state), sim), dtype=np.float64)
-        return np.where(coin[..., None], uniform, expert)
+        return self.mixture(self.sim.observations(self.state), self.sim)[0]
 
     def step(self, u: np.ndarray) -> None:
         r = self.sim.step(u)

@@ -24,9 +24,10 @@ score and whether it meets the env's quality bar (``EnvSettings.bar``: held-out 
 
 Warm start (``--bc-rounds K``, optional): behaviour cloning from the scripted expert, DAgger style.
 Round 0 rolls the scripted expert out, rounds 1..K-1 the current actor's pi_exp, each with a
-uniform random action in 30 % of the (world, step) pairs (the sigma-mixture's perturbation, so the
-data covers recoveries); every visited observation is labelled with the scripted action, and after
-each round the actor is fitted to all data so far (:meth:`Learner.bc_fit`: squared error of pi_exp,
+uniform random action in 30 % of the (world, step) pairs (a DAgger perturbation of whole worlds, so
+the data covers recoveries; not the per-agent σ-mixture of the datasets, icwm_mj.collect.mixture);
+every visited observation is labelled with the scripted action, and after each round the actor is
+fitted to all data so far (:meth:`Learner.bc_fit`: squared error of pi_exp,
 Bernoulli log-loss, and the scale from the remaining spread).
 ``--critic-warmup I`` then trains only the critic for the first I PPO iterations so that PPO
 starts from a value function of the cloned policy. Frames spent in BC count in ``frames``

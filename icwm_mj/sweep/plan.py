@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
+from icwm_mj.collect.datasets import EVAL_SIGMA
 from icwm_mj.sweep.cells import Cell, CellStore
 from icwm_mj.sweep.profile import MODEL_VARIANTS, SweepProfile
 from icwm_mj.sweep.stages import STAGE_ORDER
 
-EVAL_SIGMA = {"biased_optimal": 0.5, "random": 0.9, "adversarial": 0.0}
 MASKED_BINARY = ("focus", "bcwm")
 
 

@@ -73,3 +73,20 @@ def test_fixed_override_and_bad_inputs(expert):
         SigmaMixture(expert("navigation"), 0.5, 0)
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
         FixedActionOverride(mix, (0,), (2.0, 0.0))
+
+
+def test_one_sigma_per_world_as_the_ground_truth_samples(expert):
+    """σ per world: world 0 (σ = 0) is always the expert, world 1 (σ = 1) always random, world 2
+    (σ = 0.5) random in about half of its 2 x 400 agent-steps; the scalar mixture's stream is kept."""
+    sim = make("give_way", batch=3, seed=2)
+    ex = expert("give_way")
+    mix = SigmaMixture(ex, [0.0, 1.0, 0.5], np.random.default_rng(3))
+    flags, acts, exps = _draw(sim, mix, ex, 400)
+    assert not flags[:, 0].any() and flags[:, 1].all()
+    assert 0.45 < flags[:, 2].mean() < 0.55
+    np.testing.assert_array_equal(acts[:, 0], exps[:, 0])
+    assert "per-world(0,1,0.5)" in mix.id
+    with pytest.raises(ValueError, match="sigma: per-world"):
+        SigmaMixture(ex, [0.5, 1.5], np.random.default_rng(0))
+    with pytest.raises(ValueError, match="2 per-world values for 3 worlds"):
+        SigmaMixture(ex, [0.5, 0.5], np.random.default_rng(0))(sim.observations(sim.state()), sim)
