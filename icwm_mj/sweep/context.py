@@ -180,8 +180,9 @@ class SweepContext:
 
         res = execute_cell(cell, self.root, stage)
         self.cells_seen += 1                       # one progress line per analysis cell
-        print(f"[analysis {name}] cell {self.cells_seen}: {res['status']} in {res.get('seconds', 0.0):.0f} s"
-              f" ({label or name})", flush=True)
+        took = (f"cached (computed in {res.get('seconds', 0.0):.0f} s)" if res["status"] == "cached"
+                else f"{res['status']} in {res.get('seconds', 0.0):.0f} s")
+        print(f"[analysis {name}] cell {self.cells_seen}: {took} ({label or name})", flush=True)
         if res["status"] == "failed":
             raise RuntimeError(f"analysis cell {name} {cell.key} failed: {res.get('error')}")
         rows = json.loads((self.store.path(cell) / "rows.json").read_text())
