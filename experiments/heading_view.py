@@ -19,6 +19,11 @@ import time
 from pathlib import Path
 
 
+def _opened(mask, name: str) -> list[str]:
+    """The outputs whose gate from input ``name`` is open in ``mask`` (binary)."""
+    return [o for o, b in zip(mask.outputs, mask.binary[mask.inputs.index(name)]) if b]
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--transitions", type=int, default=84_000)
@@ -50,18 +55,15 @@ def main(argv: list[str] | None = None) -> None:
             s = mask_scores(d.view_mask, truth, untestable=d.untestable, **setting)
             every = mask_scores(d.view_mask, truth, **setting)
 
-            def opened(mask, name):
-                return [o for o, b in zip(mask.outputs, mask.binary[mask.inputs.index(name)]) if b]
-
             row = {"seed": seed, "view": view, "transitions": ds.n_transitions, "episodes": ds.n_episodes,
                    "collect_s": round(collect_s, 1), "discover_s": round(discover_s, 2),
                    "untestable": d.untestable, "dropped": d.result["dropped"],
                    **{k: s[k] for k in ("shd", "shd_definite", "auroc", "auroc_definite", "true_edges",
                                         "found_edges", "atypical_entries", "untestable_entries", "untestable_edges")},
                    "shd_definite_all": every["shd_definite"], "auroc_definite_all": every["auroc_definite"],
-                   "edges": {a: opened(d.view_mask, a) for a in ("agent0.forward", "agent0.yaw",
+                   "edges": {a: _opened(d.view_mask, a) for a in ("agent0.forward", "agent0.yaw",
                                                                   "agent1.forward", "agent1.yaw")},
-                   "thrust_edges": {a: opened(d.run_mask, a) for a in d.run_mask.inputs if a in d.view.thrust}}
+                   "thrust_edges": {a: _opened(d.run_mask, a) for a in d.run_mask.inputs if a in d.view.thrust}}
             print(json.dumps(row), flush=True)
             if args.out is not None:
                 args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -6,48 +6,17 @@ The layer order itself is import-linter's contracts in pyproject.toml (``lint-im
 from pathlib import Path
 
 import grimp
+import networkx
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cycles(graph) -> list[list[str]]:
-    """Strongly connected groups of more than one module (Tarjan, iterative)."""
-    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
-    for start in sorted(graph.modules):
-        if start in index:
-            continue
-        work = [(start, iter(sorted(graph.find_modules_directly_imported_by(start))))]
-        index[start] = low[start] = counter[0]
-        counter[0] += 1
-        stack.append(start)
-        on.add(start)
-        while work:
-            v, children = work[-1]
-            for w in children:
-                if w not in index:
-                    index[w] = low[w] = counter[0]
-                    counter[0] += 1
-                    stack.append(w)
-                    on.add(w)
-                    work.append((w, iter(sorted(graph.find_modules_directly_imported_by(w)))))
-                    break
-                if w in on:
-                    low[v] = min(low[v], index[w])
-            else:
-                work.pop()
-                if work:
-                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
-                if low[v] == index[v]:
-                    group = []
-                    while True:
-                        w = stack.pop()
-                        on.discard(w)
-                        group.append(w)
-                        if w == v:
-                            break
-                    if len(group) > 1:
-                        out.append(sorted(group))
-    return out
+    """Strongly connected groups of more than one module (networkx, which torch depends on)."""
+    g = networkx.DiGraph()
+    g.add_nodes_from(graph.modules)
+    g.add_edges_from((m, d) for m in graph.modules for d in graph.find_modules_directly_imported_by(m))
+    return sorted(sorted(c) for c in networkx.strongly_connected_components(g) if len(c) > 1)
 
 
 def test_no_import_cycle(monkeypatch):

@@ -15,7 +15,7 @@ from icwm_mj.analyses.common import (
 )
 from icwm_mj.collect.active import TARGETING_FIELDS, resolve_targeting
 from icwm_mj.collect.mixture import TARGETED
-from icwm_mj.sweep.report import fmt
+from icwm_mj.sweep.report import fmt, stage_times
 
 
 def _collection_success(ds) -> float:
@@ -127,14 +127,13 @@ def interventions(ctx, opts: AnalysisOptions = DEFAULT_OPTIONS) -> dict:
     ctx.add_rows("interventions", rows)
     write_csv(ctx.results_dir / "interventions.csv", table)
     # the cost of targeting (committee refits + candidate scoring) against the whole sweep's cell time
-    sweep_s = sum(float((ctx.store.done_record(c) or {}).get("seconds", 0.0)) for c in ctx.plan.cells
-                  if ctx.store.is_done(c))
+    targeted = [name for name, r in regimes.items() if r.intervention in TARGETED]
+    sweep_s = sum(t["seconds"] for t in stage_times(ctx.plan, ctx.store).values()) if targeted else 0.0
     cost = {}
-    for name, r in regimes.items():
-        if r.intervention in TARGETED:
-            secs = [d["targeting_seconds"] for k, d in data.items() if k[0] == name]
-            cost[name] = {"intervention_seconds": float(sum(secs)), "datasets": len(secs), "sweep_seconds": sweep_s,
-                          "fraction": float(sum(secs)) / sweep_s if sweep_s > 0 else float("nan")}
+    for name in targeted:
+        secs = [d["targeting_seconds"] for k, d in data.items() if k[0] == name]
+        cost[name] = {"intervention_seconds": float(sum(secs)), "datasets": len(secs), "sweep_seconds": sweep_s,
+                      "fraction": float(sum(secs)) / sweep_s if sweep_s > 0 else float("nan")}
     summary = {"env": ctx.env, "profile": ctx.profile.name, "reference": ref,
                "regimes": {n: _describe(r) for n, r in regimes.items()}, "table": table, "cost": cost}
     write_summary(ctx, "interventions", summary, opts)

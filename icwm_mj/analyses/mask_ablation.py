@@ -38,17 +38,14 @@ def _truth_mask(truth, dataset, like):
     input (``rel.*``, goal offsets, lidar) takes the truth's own row, measured by intervening on
     it (the simulator never reads one, so it is closed), not its sources'."""
     from icwm_mj.discovery import LaggedMask
-    from icwm_mj.discovery.mask import soft_mask
     from icwm_mj.discovery.view import discovery_view, expand_mask
 
     view = discovery_view(dataset.schema, dataset.action_schema, thrust=False)   # the truth's inputs
 
     def mask(inputs):
         adj = np.asarray(truth.sub("typical", inputs, view.state_names), bool)
-        p = np.where(adj, 0.0, 1.0)
-        return LaggedMask(inputs=tuple(inputs), outputs=tuple(view.state_names), p_values=p,
-                          soft=soft_mask(p, like.alpha, like.kappa, like.eps), binary=adj, alpha=like.alpha,
-                          kappa=like.kappa, eps=like.eps, lag=1)
+        return LaggedMask.from_p_values(inputs, view.state_names, np.where(adj, 0.0, 1.0), like.alpha, like.kappa,
+                                        like.eps, lag=1)             # binary = adj (0 <= α < 1)
 
     return expand_mask(mask(view.names), view, mask(view.tested))
 

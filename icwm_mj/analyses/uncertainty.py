@@ -179,7 +179,6 @@ def _section_uncertainty(ctx, s: dict) -> str:
                      f"ID, 0.10–0.11 OOD. Ours: C-VAE {fmt(c['width_id'])} / {fmt(c['width_ood'])} (inflation "
                      f"{fmt(c['median_inflation'], 3)}): {verdict(in_range(c['median_inflation'], 0.8, 1.2))} on the "
                      f"ratio, {verdict(as_float(c['width_id']) > 0.5)} on saturation (width ≈ 0.9).")
-    po = s.get("share_per_obs", {})
     to = s.get("trend_per_obs", {})
     if ctx.env == "give_way" and to:
         med = {o: (float(np.median([r["median"] for r in v if r["model"] in ("icwm", "awm", "ricwm")])) if v
@@ -189,7 +188,6 @@ def _section_uncertainty(ctx, s: dict) -> str:
             lines.append("- Paper: give_way full-observation fits inflate 4–7x while noisy ones stay at 1. Ours "
                          f"(median over regressors and σ): full {fmt(med['full'], 3)}x, noisy "
                          f"{fmt(med['noisy'], 3)}x: {verdict(med['full'] > 1.5 and med['noisy'] < med['full'])}.")
-    _ = po
     captions = {"uncertainty.png": "(a) mean cloud width per model in (light) and out of distribution (full colour); "
                                    "(b) inflation against training σ, median and IQR; (c) per-dimension inflation "
                                    "sorted in decreasing order on a common rank scale, median and IQR over fits (1.5x "

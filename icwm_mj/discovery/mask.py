@@ -63,6 +63,16 @@ class LaggedMask:
     eps: float
     lag: int
 
+    @classmethod
+    def from_p_values(cls, inputs: Sequence[str], outputs: Sequence[str], p_values: np.ndarray, alpha: float,
+                      kappa: float = 1.0, eps: float = DEFAULT_EPS, lag: int = 1) -> "LaggedMask":
+        """The mask of p-values ``p_values`` (n_inputs, n_outputs): Γ by :func:`soft_mask`, binary
+        ``p <= alpha``, every array read-only."""
+        p = _frozen(np.asarray(p_values, dtype=np.float64))
+        return cls(inputs=tuple(inputs), outputs=tuple(outputs), p_values=p,
+                   soft=_frozen(soft_mask(p, alpha, kappa, eps)), binary=_frozen(p <= alpha),
+                   alpha=float(alpha), kappa=float(kappa), eps=float(eps), lag=int(lag))
+
     @property
     def gate(self) -> np.ndarray:
         """(n_inputs,) input gate: the largest Γ over outputs (an input is kept if it drives
@@ -117,10 +127,7 @@ def lagged_mask(result: dict, inputs: Sequence[str] | None = None,
     rows = _indices(names, inputs, "inputs")
     cols = _indices(names, outputs, "outputs")
     p = p_matrix[np.ix_(rows, cols, [lag])][:, :, 0]
-    return LaggedMask(
-        inputs=tuple(names[i] for i in rows), outputs=tuple(names[j] for j in cols),
-        p_values=_frozen(p), soft=_frozen(soft_mask(p, a, kappa, eps)),
-        binary=_frozen(p <= a), alpha=a, kappa=float(kappa), eps=float(eps), lag=int(lag))
+    return LaggedMask.from_p_values([names[i] for i in rows], [names[j] for j in cols], p, a, kappa, eps, lag)
 
 
 def graph_adjacency(result: dict, inputs: Sequence[str] | None = None,

@@ -264,14 +264,7 @@ def observation_noise(episodes: Sequence[np.ndarray], view: DiscoveryView, level
 
 
 def _mask(inputs: Sequence[str], outputs: Sequence[str], p: np.ndarray, s: DiscoverySettings) -> LaggedMask:
-    from .mask import soft_mask
-
-    soft = soft_mask(p, s.alpha_level, s.kappa, s.eps)
-    binary = p <= s.alpha_level
-    for a in (p, soft, binary):
-        a.setflags(write=False)
-    return LaggedMask(inputs=tuple(inputs), outputs=tuple(outputs), p_values=p, soft=soft, binary=binary,
-                      alpha=s.alpha_level, kappa=s.kappa, eps=s.eps, lag=1)
+    return LaggedMask.from_p_values(inputs, outputs, p, s.alpha_level, s.kappa, s.eps, lag=1)
 
 
 def discover_dataset(dataset: Dataset, algorithm: str = "pcmciplus",

@@ -58,7 +58,7 @@ import numpy as np
 
 from icwm_mj.envs.schema import Schema
 
-from .mask import LaggedMask, soft_mask
+from .mask import LaggedMask
 
 __all__ = ["VIEW_TAGS", "DERIVED_TAGS", "DiscoveryView", "discovery_view", "expand_mask",
            "expand_matrix", "fold_thrust", "discretize"]
@@ -328,13 +328,8 @@ def fold_thrust(mask: LaggedMask, view: DiscoveryView) -> LaggedMask:
     for n in view.raw_names:
         via = [ix[t] for t, src in view.thrust.items() if n in src and t in ix]
         rows.append(np.min(p[[ix[n], *via]], axis=0))
-    p = np.array(rows)
-    soft = soft_mask(p, mask.alpha, mask.kappa, mask.eps)
-    binary = p <= mask.alpha
-    for a in (p, soft, binary):
-        a.setflags(write=False)
-    return LaggedMask(inputs=view.raw_names, outputs=mask.outputs, p_values=p, soft=soft, binary=binary,
-                      alpha=mask.alpha, kappa=mask.kappa, eps=mask.eps, lag=mask.lag)
+    return LaggedMask.from_p_values(view.raw_names, mask.outputs, np.array(rows), mask.alpha, mask.kappa, mask.eps,
+                                    mask.lag)
 
 
 def expand_mask(mask: LaggedMask, view: DiscoveryView, derived: LaggedMask | None = None, *,
@@ -360,10 +355,4 @@ def expand_mask(mask: LaggedMask, view: DiscoveryView, derived: LaggedMask | Non
                                  f"got {derived.outputs}")
             rows = {d: derived.p_values[derived.inputs.index(d)] for d in view.tested}
     p = expand_matrix(mask.p_values, mask.inputs, mask.outputs, view, fill=1.0, rows=rows)
-    soft = soft_mask(p, mask.alpha, mask.kappa, mask.eps)
-    for a in (p, soft):
-        a.setflags(write=False)
-    binary = p <= mask.alpha
-    binary.setflags(write=False)
-    return LaggedMask(inputs=view.inputs, outputs=view.all_state, p_values=p, soft=soft,
-                      binary=binary, alpha=mask.alpha, kappa=mask.kappa, eps=mask.eps, lag=mask.lag)
+    return LaggedMask.from_p_values(view.inputs, view.all_state, p, mask.alpha, mask.kappa, mask.eps, mask.lag)
