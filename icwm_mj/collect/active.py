@@ -8,7 +8,10 @@ in rounds while collecting (its appendix "Contextual Bandit Formulation of Decis
   spine-and-cloud flow's predictive covariance in normalized units (σ_y = 1), estimated from
   :data:`CLOUD_DRAWS` flow draws that share one base noise across all candidates (common random
   numbers: candidates differ by the flow, not by the draw). The spine is an N-member AWM (its
-  member mean; N = 1 by default).
+  member mean; N = 1 by default). Its flow is the analyses' NSF with coupling transforms
+  (:data:`CLOUD_FLOW_PASSES`): a fully autoregressive inverse takes one sequential pass
+  per state dimension, which made scoring every step's candidates ≈ 100× the cost of collecting
+  (give_way: 342 s of 345 s per dataset); coupling samples in two passes per transform.
 
 Rounds: the training set's N transitions are split into ``rounds`` equal chunks of one rollout
 (:class:`Rounds` watches it): the first chunk is collected with uniform ζ; once the worlds have
@@ -36,6 +39,8 @@ TARGETING_FIELDS = ("intervention_rounds", "intervention_candidates", "intervent
 DEFAULTS = {"disagreement": (4, 16, 5, 5), "cloud": (4, 16, 1, 5)}
 """(rounds, candidates M, members N, epochs) used where a targeted spec leaves a field at 0."""
 CLOUD_DRAWS = 8
+CLOUD_FLOW_PASSES = 2
+"""Sequential passes of the cloud surrogate's flow inverse (2: coupling; see the module docstring)."""
 MINIMUM = {"intervention_rounds": 2, "intervention_candidates": 2, "intervention_members": 1, "intervention_epochs": 1}
 
 
@@ -77,8 +82,7 @@ class Disagreement:
         self.model = model
 
     def __call__(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        m = self.model
-        z = m._chunked_forward(m._standardize_x(m._raw_inputs(states, actions, None)))    # (N, n, d_out)
+        z = self.model.predict_members_standardized(states, actions)    # (N, n, d_out)
         return ((z - z.mean(dim=0)) ** 2).sum(dim=-1).mean(dim=0).cpu().numpy().astype(np.float64)
 
 
@@ -97,7 +101,7 @@ class CloudVariance:
         import torch
 
         c = self.cloud
-        ctx = c._context(np.asarray(states, np.float64), np.asarray(actions, np.float64))
+        ctx = c.context(np.asarray(states, np.float64), np.asarray(actions, np.float64))
         n, d = ctx.shape[0], c.spine.d_s
         self.last_draws = torch.randn((self.draws, 1, d), generator=self.gen).to(ctx.device)
         with torch.no_grad():
@@ -116,7 +120,8 @@ def fit_surrogate(kind: str, data: Any, n_agents: int, members: int, epochs: int
     if kind == "disagreement":
         return Disagreement(model)
     cloud_cfg = TrainConfig(epochs=epochs, patience=None, seed=seed, n_threads=1, device="cpu", progress=False)
-    return CloudVariance(SpineCloud(model, FlowConfig(), cloud_cfg).fit(data, val), seed=seed)
+    flow = FlowConfig(passes=CLOUD_FLOW_PASSES)
+    return CloudVariance(SpineCloud(model, flow, cloud_cfg).fit(data, val), seed=seed)
 
 
 class Rounds:
@@ -184,6 +189,8 @@ def collect_targeted(spec: Any, sim: Sim, expert: Expert, policy_seed: int, *, p
         x["select_seconds"] = end - x.pop("select_seconds_before")
     fit = sum(x["fit_seconds"] for x in per)
     record = {"kind": kind, "rounds": R, "candidates": M, "members": N, "epochs": E,
-              "cloud_draws": CLOUD_DRAWS if kind == "cloud" else 0, "rounds_run": len(per), "per_round": per,
+              "cloud_draws": CLOUD_DRAWS if kind == "cloud" else 0,
+              "cloud_flow_passes": CLOUD_FLOW_PASSES if kind == "cloud" else 0,
+              "rounds_run": len(per), "per_round": per,
               "fit_seconds": fit, "select_seconds": zeta.seconds, "seconds": fit + zeta.seconds}
     return eps, behaviour, record

@@ -336,6 +336,13 @@ class WorldModel:
                 outs.append(self._forward(xb.unsqueeze(0).expand(self.n_members, *xb.shape)))
         return torch.cat(outs, dim=1)
 
+    def predict_members_standardized(self, states: np.ndarray, actions: np.ndarray,
+                                     history: tuple[np.ndarray, np.ndarray] | None = None) -> torch.Tensor:
+        """Each member's raw output ``(K, n, d_out)`` on the physical outputs, in the training targets'
+        standardized units (Δ / σ_Δ, no decode): what a committee's disagreement is measured in."""
+        states, actions = self._check_arrays(states, actions)
+        return self._chunked_forward(self._standardize_x(self._raw_inputs(states, actions, history)))
+
     def predict_members(self, states: np.ndarray, actions: np.ndarray,
                         history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """Each member's ŝ_{t+1}: ``(K, n, d_s)`` for states ``(n, d_s)``, actions ``(n, d_a)``.
@@ -343,8 +350,7 @@ class WorldModel:
         ``history`` (R-ICWM only): past states ``(n, τ, d_s)`` and actions ``(n, τ, d_a)``, oldest first.
         """
         states, actions = self._check_arrays(states, actions)
-        x = self._standardize_x(self._raw_inputs(states, actions, history))
-        return self._decode(self._chunked_forward(x), states)
+        return self._decode(self.predict_members_standardized(states, actions, history), states)
 
     def predict(self, states: np.ndarray, actions: np.ndarray,
                 history: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:

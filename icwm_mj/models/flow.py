@@ -44,15 +44,21 @@ class FlowConfig:
         transforms: autoregressive spline transforms.
         hidden_features: hidden layers of each transform's conditioner network.
         bins: spline bins.
+        passes: sequential passes of each transform's inverse (sampling): None = one per dimension
+            (fully autoregressive, the cloud of the analyses); 2 = coupling, d_s / 2 times cheaper to
+            sample, which the cloud surrogate of targeted ζ uses (it samples every step).
     """
 
     transforms: int = 3
     hidden_features: tuple[int, ...] = (64, 64)
     bins: int = 8
+    passes: int | None = None
 
     def __post_init__(self) -> None:
         if self.transforms < 1 or self.bins < 1 or not self.hidden_features or min(self.hidden_features) < 1:
             raise ConfigError(f"FlowConfig: transforms, bins and hidden_features must be >= 1, got {self}")
+        if self.passes is not None and self.passes < 1:
+            raise ConfigError(f"FlowConfig: passes must be None or >= 1, got {self.passes}")
         object.__setattr__(self, "hidden_features", tuple(int(h) for h in self.hidden_features))
 
 
@@ -61,7 +67,7 @@ def _make_flow(d_s: int, d_in: int, cfg: FlowConfig, seed: int) -> zuko.flows.NS
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return zuko.flows.NSF(d_s, d_in, bins=cfg.bins, transforms=cfg.transforms,
-                              hidden_features=cfg.hidden_features)
+                              hidden_features=cfg.hidden_features, passes=cfg.passes)
 
 
 class SpineCloud:
@@ -96,7 +102,8 @@ class SpineCloud:
         """``(d_s,)`` the spine's training target std: the unit of widths."""
         return self.spine.target_std
 
-    def _context(self, states: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+    def context(self, states: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+        """``(n, d_s + d_a)`` the flow's conditioning input: (s, a) standardized by the spine's statistics."""
         x = torch.as_tensor(np.concatenate([states, actions], axis=1), dtype=torch.float32, device=self.device)
         return (x - self.spine._stats["x_mean"]) / self.spine._stats["x_std"]
 
@@ -110,8 +117,8 @@ class SpineCloud:
         torch.set_num_threads(cfg.n_threads)
         d_s = self.spine.d_s
         self.flow = _make_flow(d_s, d_s + self.spine.d_a, self.flow_config, cfg.seed).to(self.device)
-        c_tr, r_tr = self._context(train.states, train.actions), self._residuals(train)
-        c_va, r_va = self._context(val.states, val.actions), self._residuals(val)
+        c_tr, r_tr = self.context(train.states, train.actions), self._residuals(train)
+        c_va, r_va = self.context(val.states, val.actions), self._residuals(val)
         flow = self.flow
 
         def batch_loss(rows: torch.Tensor) -> torch.Tensor:
@@ -133,7 +140,7 @@ class SpineCloud:
         if self.flow is None:
             raise NotFittedError("cloud: call fit() or load() first")
         mean = self.spine.predict(states, actions, history)
-        ctx = self._context(np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.float64))
+        ctx = self.context(np.asarray(states, dtype=np.float64), np.asarray(actions, dtype=np.float64))
         chunk = max(1, 8 * _PREDICT_CHUNK // n_draws)
         draws = []
         with torch.no_grad(), torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):

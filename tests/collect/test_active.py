@@ -83,7 +83,7 @@ def test_chosen_actions_are_the_argmax_of_the_surrogate_among_the_candidates(kin
             direct = _direct_disagreement(surrogate.model, s_rep, flat).reshape(-1, 5)
             np.testing.assert_allclose(scores, direct, rtol=1e-3, atol=1e-6)
         else:                                    # the same base draws, one candidate at a time
-            ctx, draws = surrogate.cloud._context(s_rep, flat), surrogate.last_draws
+            ctx, draws = surrogate.cloud.context(s_rep, flat), surrogate.last_draws
             direct = np.empty(ctx.shape[0])
             with torch.no_grad():
                 for i in range(ctx.shape[0]):
@@ -111,6 +111,30 @@ def test_cloud_variance_ranks_like_many_draws(uniform_data):
     draws = surrogate.cloud.sample(s[:5], a[:5], n_draws=512, seed=0)     # the same quantity as SpineCloud's draws
     plain = (((draws - draws.mean(axis=0)) / surrogate.cloud.target_std) ** 2).mean(axis=0).sum(axis=-1)
     np.testing.assert_allclose(plain, many[:5], rtol=0.25)
+
+
+def test_cloud_surrogate_samples_in_two_passes_per_transform(uniform_data):
+    """The surrogate's flow is coupling (2 sequential passes per transform): 3 transforms x 2 = 6
+    conditioner calls per inverse, against 3 x d_s = 30 for the analyses' autoregressive cloud."""
+    from icwm_mj.models import FlowConfig, SpineCloud, TrainConfig
+
+    surrogate = fit_surrogate("cloud", uniform_data, 2, 1, 1, seed=1)
+    auto = SpineCloud(surrogate.cloud.spine, FlowConfig(), TrainConfig(epochs=1, progress=False)).fit(
+        uniform_data, uniform_data.subset(np.arange(256)))
+    s, a = uniform_data.states[:16], uniform_data.actions[:16]
+
+    def conditioner_calls(cloud) -> int:
+        calls = []
+        hooks = [m.register_forward_hook(lambda *_: calls.append(1))
+                 for t in cloud.flow.transform.transforms for m in [getattr(t, "hyper", None)] if m is not None]
+        CloudVariance(cloud, draws=4)(s, a)
+        for h in hooks:
+            h.remove()
+        return len(calls)
+
+    assert surrogate.cloud.flow_config.passes == 2
+    assert conditioner_calls(surrogate.cloud) == 3 * 2
+    assert conditioner_calls(auto) == 3 * uniform_data.states.shape[1]
 
 
 def test_uniform_and_persistent_specs_keep_their_identity():
