@@ -203,6 +203,9 @@ DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2
     "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5,
               "icwm_matrix": 3e-5, "ricwm_matrix": 4e-5},
 }
+TARGETED_DATASET_RATES = {"disagreement": 2.3e-4, "cloud": 4e-3}
+"""Seconds per transition of a targeted-ζ training set (surrogate refits and candidate scoring
+included), measured on give_way at 30,030 transitions, M = 16, the profile's rounds."""
 
 
 def rate_key(cell: Cell) -> str:
@@ -211,8 +214,15 @@ def rate_key(cell: Cell) -> str:
     if cell.stage == "discovery":
         return f"discovery:{cell.config['algorithm']}:{cell.tags.get('env')}"
     if cell.stage == "dataset":
-        return f"dataset:{cell.tags.get('env')}:{cell.tags.get('kind')}"
+        zeta = _targeted(cell)
+        return f"dataset:{cell.tags.get('env')}:{cell.tags.get('kind')}" + (f":{zeta}" if zeta else "")
     return cell.stage
+
+
+def _targeted(cell: Cell) -> str | None:
+    """The targeted ζ kind a dataset cell collects with (None: uniform, held or OU, which cost alike)."""
+    zeta = cell.config.get("spec", {}).get("intervention")
+    return zeta if zeta in TARGETED_DATASET_RATES else None
 
 
 def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
@@ -272,7 +282,9 @@ def estimate(cell: Cell, rates: dict[str, float]) -> float:
     if k in rates:
         return rates[k] * units
     base = DEFAULT_RATES[cell.stage]
-    if isinstance(base, dict):
+    if cell.stage == "dataset" and _targeted(cell):
+        base = TARGETED_DATASET_RATES[_targeted(cell)]
+    elif isinstance(base, dict):
         base = base.get(cell.tags.get("model", cell.config["kind"]) if cell.stage == "model" else cell.tags.get("env"),
                         1e-3)
     return base * units

@@ -65,3 +65,21 @@ def test_physical_view_keys_only_two_door_discovery_cells_apart(tiny_profile_fil
     assert discovery_view_key("two_door", {"thrust": False}) == {}          # the raw view: the old key
     assert discovery_view_key("give_way", {}) == discovery_view_key("navigation", {}) == {}   # no heading
     assert all("view" not in c.config for c in _plan(tiny_profile_file).select("discovery"))
+
+
+def test_targeted_datasets_are_priced_at_their_own_rate():
+    """give_way's `active` preset: a targeted-ζ training set has its own rate key and default rate
+    (surrogate refits and scoring), so the dry run does not price it as a uniform one."""
+    from icwm_mj.sweep.plan import DEFAULT_RATES, TARGETED_DATASET_RATES, estimate, rate_key
+
+    plan = build_plan(load_profile("give_way", "active"), experts=dict(PINNED))
+    train = [c for c in plan.select("dataset") if c.tags.get("kind") == "train"]
+    by_zeta = {c.config["spec"].get("intervention", "uniform"): c for c in train}
+    assert {"uniform", "held", "ou", "disagreement", "cloud"} <= set(by_zeta)
+    keys = {z: rate_key(c) for z, c in by_zeta.items()}
+    assert keys["uniform"] == keys["held"] == keys["ou"] == "dataset:give_way:train"
+    assert keys["cloud"] == "dataset:give_way:train:cloud" and keys["disagreement"].endswith(":disagreement")
+    n = by_zeta["cloud"].config["_units"]
+    assert estimate(by_zeta["cloud"], {}) == TARGETED_DATASET_RATES["cloud"] * n
+    assert estimate(by_zeta["uniform"], {}) == DEFAULT_RATES["dataset"]["give_way"] * n
+    assert estimate(by_zeta["cloud"], {"dataset:give_way:train:cloud": 0.5}) == 0.5 * n     # a measured rate wins
