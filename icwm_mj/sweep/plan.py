@@ -203,9 +203,10 @@ DEFAULT_RATES = {   # seconds per unit, used until a run has measured its own (2
     "model": {"awm": 8e-6, "focus": 8e-6, "bcwm": 8e-6, "icwm": 8e-6, "ricwm": 1.2e-5, "cvae": 1.2e-5,
               "icwm_matrix": 3e-5, "ricwm_matrix": 4e-5},
 }
-TARGETED_DATASET_RATES = {"disagreement": 2.3e-4, "cloud": 4e-3}
+TARGETED_DATASET_RATES = {"disagreement": 6.3e-4, "cloud": 6.0e-3}
 """Seconds per transition of a targeted-ζ training set (surrogate refits and candidate scoring
-included), measured on give_way at 30,030 transitions, M = 16, the profile's rounds."""
+included): medians of give_way's 15 datasets each at 30,030 transitions, M = 16, the `active`
+preset's rounds, 2 contended cores (uniform ζ measured 1.7e-4 beside them)."""
 
 
 def rate_key(cell: Cell) -> str:
