@@ -126,7 +126,7 @@ def interventions(ctx, opts: AnalysisOptions = DEFAULT_OPTIONS) -> dict:
                           "uniform": float(np.median([y for _, y in pairs])) if pairs else None})
     ctx.add_rows("interventions", rows)
     write_csv(ctx.results_dir / "interventions.csv", table)
-    # the cost of targeting (committee refits + candidate scoring) against the whole sweep's cell time
+    # the cost of targeting (surrogate refits + candidate scoring) against the whole sweep's cell time
     targeted = [name for name, r in regimes.items() if r.intervention in TARGETED]
     sweep_s = sum(t["seconds"] for t in stage_times(ctx.plan, ctx.store).values()) if targeted else 0.0
     cost = {}
@@ -206,7 +206,7 @@ def _section_interventions(ctx, s: dict) -> str:
     reach = [f"{r['regime']} {r['model']} at σ = {r['sigma']:g}: {fmt(r['ratio'])}× ({r['lower_in']} of {r['n']} "
              "pairs lower)" for r in by if r["in_reach"]]
     for name, c in s.get("cost", {}).items():
-        lines += ["", f"Cost of targeting (`{name}`): {c['intervention_seconds']:.1f} s of committee refits and "
+        lines += ["", f"Cost of targeting (`{name}`): {c['intervention_seconds']:.1f} s of surrogate refits and "
                   f"candidate scoring over its {c['datasets']} datasets, {fmt(100 * c['fraction'])}% of the "
                   f"sweep's {c['sweep_seconds'] / 60:.1f} cell-minutes."]
     lines += ["", "**Reading.** " + ("; ".join(found) + "." if found else
