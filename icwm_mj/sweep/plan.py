@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from icwm_mj.collect.datasets import EVAL_SIGMA
+from icwm_mj.collect.mixture import TARGETED
 from icwm_mj.sweep.cells import Cell, CellStore
 from icwm_mj.sweep.profile import MODEL_VARIANTS, SweepProfile
 from icwm_mj.sweep.stages import STAGE_ORDER
@@ -221,9 +222,10 @@ def rate_key(cell: Cell) -> str:
 
 
 def _targeted(cell: Cell) -> str | None:
-    """The targeted ζ kind a dataset cell collects with (None: uniform, held or OU, which cost alike)."""
-    zeta = cell.config.get("spec", {}).get("intervention")
-    return zeta if zeta in TARGETED_DATASET_RATES else None
+    """The targeted ζ kind a dataset cell collects with (None: another stage, or uniform, held or
+    OU ζ, which cost alike)."""
+    zeta = cell.config.get("spec", {}).get("intervention") if cell.stage == "dataset" else None
+    return zeta if zeta in TARGETED else None
 
 
 def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
@@ -282,9 +284,9 @@ def estimate(cell: Cell, rates: dict[str, float]) -> float:
     k = rate_key(cell)
     if k in rates:
         return rates[k] * units
-    base = DEFAULT_RATES[cell.stage]
-    if cell.stage == "dataset" and _targeted(cell):
-        base = TARGETED_DATASET_RATES[_targeted(cell)]
+    base, zeta = DEFAULT_RATES[cell.stage], _targeted(cell)
+    if zeta:
+        base = TARGETED_DATASET_RATES[zeta]
     elif isinstance(base, dict):
         base = base.get(cell.tags.get("model", cell.config["kind"]) if cell.stage == "model" else cell.tags.get("env"),
                         1e-3)

@@ -70,7 +70,10 @@ def test_physical_view_keys_only_two_door_discovery_cells_apart(tiny_profile_fil
 def test_targeted_datasets_are_priced_at_their_own_rate():
     """give_way's `active` preset: a targeted-ζ training set has its own rate key and default rate
     (surrogate refits and scoring), so the dry run does not price it as a uniform one."""
+    from icwm_mj.collect.mixture import TARGETED
     from icwm_mj.sweep.plan import DEFAULT_RATES, TARGETED_DATASET_RATES, estimate, rate_key
+
+    assert set(TARGETED_DATASET_RATES) == set(TARGETED)          # every targeted kind has a rate
 
     plan = build_plan(load_profile("give_way", "active"), experts=dict(PINNED))
     train = [c for c in plan.select("dataset") if c.tags.get("kind") == "train"]
