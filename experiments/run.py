@@ -15,6 +15,11 @@ model reuses the datasets and masks, and re-running the same command resumes a k
     python -m experiments.run --env navigation --profile paper --agents 2 --obs full --workers 2
     python -m experiments.run --env two_door --profile paper --executor ray --address HOST:6379 --out /shared/runs
     python -m experiments.run --env give_way --profile paper --analysis all   # + experiments.analyses
+    python -m experiments.run --env navigation --profile paper --agents 2 --obs full --budget-minutes 140
+
+With ``--budget-minutes`` a run starts only the cells estimated to end within the budget, writes
+the table and report of the cells done so far (the analyses wait for a run that finishes the grid)
+and exits with status 3 when cells are left; the same command resumes them.
 """
 
 from __future__ import annotations
@@ -45,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
     ap.add_argument("--out", default="runs", help="cell store and outputs (storage every worker sees)")
+    ap.add_argument("--budget-minutes", type=float, default=None,
+                    help="wall minutes this run may take: start only the cells estimated to end within it, "
+                         "then write the outputs so far and exit 3 if cells are left (rerun to resume)")
     ap.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
     ap.add_argument("--where", nargs="+", default=None, metavar="TERM",
                     help="print the folder of each cell matching every TERM (COLUMN=VALUE of OUT/ENV/PROFILE/"
@@ -137,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     if args.workers < 1:
         print(f"experiments.run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
+    if args.budget_minutes is not None and not args.budget_minutes > 0:
+        print(f"experiments.run: --budget-minutes must be > 0, got {args.budget_minutes}", file=sys.stderr)
         return 2
     problem = _unwritable(Path(args.out)) if not (args.dry_run or args.where or args.ls) else None
     if problem:                                       # before experts.json or runs.jsonl is written
@@ -232,12 +243,13 @@ def _sweep(args, profile, root, out_dir, store, plan, rates, command) -> int:
     threading.Thread(target=heartbeat, daemon=True).start()
     try:
         summary = run_plan(plan, root, executor=args.executor, workers=args.workers, address=args.address,
-                           progress=not args.no_progress, rates=rates)
+                           progress=not args.no_progress, rates=rates,
+                           budget=None if args.budget_minutes is None else args.budget_minutes * 60)
     finally:
         stop.set()
     print(f"[run] {summary.text()}")
     status = _outputs(args, profile, root, out_dir, store, plan, summary, command, (log_path, run_id))
-    return 1 if summary.failed else status
+    return 1 if summary.failed else 3 if summary.deferred else status
 
 
 def _lookup(args, plan, store) -> int:
@@ -267,7 +279,9 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     write_rates(plan, store, out_dir)
     rows = build_rows(plan, store)
     ctx = None
-    if args.analysis:
+    if args.analysis and summary.deferred:
+        print(f"[run] analyses wait for the {len(summary.deferred)} cells left (rerun the same command)")
+    elif args.analysis:
         import dataclasses
 
         from experiments.analyses import ANALYSES, options, replicate_limits
@@ -296,7 +310,8 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     figures = all_figures(pq_path, out_dir / "figures")
     if run is not None:
         _append(log_path, {"event": "end", "id": run[1], "time": time.time(), "ran": len(summary.ran),
-                           "failed": len(summary.failed), "skipped": len(summary.skipped)})
+                           "failed": len(summary.failed), "skipped": len(summary.skipped),
+                           "deferred": len(summary.deferred)})
     from icwm_mj.sweep.report import write_report
 
     if out_dir.parent.name == "slices":               # what `python -m experiments.assemble` reads

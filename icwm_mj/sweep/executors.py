@@ -3,7 +3,8 @@
 One scheduler for all three: a cell is submitted once every input cell is done; finished cells
 (``done.json`` present and intact) are skipped, so re-running a killed sweep resumes it. A cell
 that fails is recorded (``failed.json``) and the cells that need it are skipped; the sweep goes
-on and :class:`RunSummary` lists both. Workers run one torch / BLAS thread each
+on and :class:`RunSummary` lists both. With a time budget, a cell starts only while its estimate
+ends within it, and the cells left are listed for the next run. Workers run one torch / BLAS thread each
 (``OMP_NUM_THREADS=1``, ``torch.set_num_threads(1)``), which is also what makes results
 bit-identical across executors.
 """
@@ -40,11 +41,15 @@ class RunSummary:
     cached: int = 0
     failed: list[dict[str, Any]] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+    deferred: list[str] = field(default_factory=list)   # left for the next run by the time budget
     wall_seconds: float = 0.0
 
     def text(self) -> str:
         lines = [f"ran {len(self.ran)} cells ({len(self.failed)} failed), {self.cached} already done, "
                  f"{len(self.skipped)} skipped (an input failed); wall {self.wall_seconds:.0f} s"]
+        if self.deferred:
+            lines.append(f"time budget reached: {len(self.deferred)} cells left for the next run "
+                         "(the same command resumes)")
         for f in self.failed:
             lines.append(f"  FAILED {f['stage']} {f['key']}: {f.get('error')}")
         return "\n".join(lines)
@@ -149,7 +154,7 @@ class _Ray:
 
 def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", workers: int = 2,
              address: str | None = None, progress: bool = True, rates: dict[str, float] | None = None,
-             stages: tuple[str, ...] | None = None) -> RunSummary:
+             stages: tuple[str, ...] | None = None, budget: float | None = None) -> RunSummary:
     """Run every unfinished cell of ``plan`` under ``root``; returns the :class:`RunSummary`.
 
     Args:
@@ -158,7 +163,12 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
         address: Ray cluster address (``ray start --head`` prints it); None starts a local instance.
         rates: measured seconds per unit for the ETA (see :func:`icwm_mj.sweep.plan.measured_rates`).
         stages: run only cells of these stages (and nothing that needs others).
+        budget: wall seconds this run may take: a cell starts only while its estimate (scaled by its
+            stage's measured speed so far, as the ETA) says it ends within the budget; the cells left
+            are listed in ``RunSummary.deferred`` and the next run resumes them.
     """
+    if budget is not None and not budget > 0:
+        raise ValueError(f"budget: must be > 0 seconds, got {budget}")
     if executor not in EXECUTORS:
         raise ValueError(f"executor: must be one of {EXECUTORS}, got {executor!r}")
     root = str(Path(root).resolve())
@@ -204,11 +214,15 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
         bar.set_postfix_str(" ".join(f"{s} {finished[s]}/{total[s]}" for s in STAGE_ORDER if total[s])
                             + f" | ETA≈{eta() / 60:.0f} min")
 
+    def scales() -> dict[str, float]:
+        """Per stage, real/estimated seconds of its cells done so far, shrunk toward 1 by three
+        cells' worth (one fast cell does not swing it)."""
+        return {s: (spent_real[s] + prior[s]) / (spent_est[s] + prior[s]) if prior[s] > 0 else 1.0 for s in total}
+
     def eta() -> float:
-        """Seconds left: each stage's estimates scaled by that stage's real/estimated seconds so far,
-        shrunk toward the estimate by three cells' worth (one fast cell does not swing it), and
-        smoothed across updates (an exponential average, weight 0.3 on the newest)."""
-        scale = {s: (spent_real[s] + prior[s]) / (spent_est[s] + prior[s]) if prior[s] > 0 else 1.0 for s in total}
+        """Seconds left: each stage's estimates scaled by :func:`scales`, smoothed across updates
+        (an exponential average, weight 0.3 on the newest)."""
+        scale = scales()
         left = sum(est[c.key] * scale[c.stage] for c in [*waiting.values(), *running.values()])
         left /= max(1, workers)
         shown.append(left if not shown else 0.7 * shown[-1] + 0.3 * left)
@@ -227,11 +241,20 @@ def run_plan(plan: Plan, root: str | os.PathLike, *, executor: str = "local", wo
             ready = [c for c in waiting.values() if all(k in done for k in c.inputs.values())]
             ready.sort(key=lambda c: (PRIORITY.get(c.stage, 1), order[c.key]))
             slots = 1 if isinstance(backend, _Serial) else max(1, workers)
+            if budget is not None:   # only the cells estimated to end within the budget
+                scale, now = scales(), time.time() - t0
+                over = [c for c in ready if now + est[c.key] * scale[c.stage] > budget]
+                ready = [c for c in ready if c not in over]
+                if over and not ready and not running and not summary.ran:
+                    ready = over[:1]   # a run's first cell always starts: every run makes progress
             for c in ready[:max(0, slots - len(running))]:
                 running[backend.submit(c)] = c
                 del waiting[c.key]
             postfix()
             if not running:
+                if waiting and budget is not None and over:   # the budget is spent: leave the rest
+                    summary.deferred = [f"{c.stage} {key} ({c.label})" for key, c in waiting.items()]
+                    break
                 if waiting:  # inputs neither done nor planned in this run (e.g. stages filter)
                     for key, c in waiting.items():
                         summary.skipped.append(f"{c.stage} {key} ({c.label}): inputs not available")

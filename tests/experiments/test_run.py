@@ -250,6 +250,7 @@ def test_bad_flags_out_and_profile_values_are_one_line_before_anything_is_writte
     cases = [(_args(tiny_profile_file, afile), "is not a directory"),
              (_args(tiny_profile_file, afile / "sub"), "is not a directory"),
              (_args(tiny_profile_file, tmp_path / "w", "--workers", "0"), "--workers must be >= 1"),
+             (_args(tiny_profile_file, tmp_path / "b", "--budget-minutes", "0"), "--budget-minutes must be > 0"),
              (_args(bad_toml, tmp_path / "t"), "regimes.normal.transitions"),
              (_args(tiny_profile_file, tmp_path / "p", profile="smokey"), "preset 'smokey'")]
     for argv, message in cases:
@@ -261,6 +262,35 @@ def test_bad_flags_out_and_profile_values_are_one_line_before_anything_is_writte
         ro = tmp_path / "ro"
         ro.mkdir(mode=0o500)
         assert main(_args(tiny_profile_file, ro)) == 2 and "is not writable" in capsys.readouterr().err
+
+
+def test_a_time_budget_leaves_cells_for_the_next_run(tiny_run, tiny_profile_file, tmp_path, capsys):
+    """--budget-minutes starts only the cells estimated to end within it. With rates that price a
+    model cell at a day per unit, a 10-minute budget runs the datasets, masks and baselines and
+    leaves the 4 model cells and their 4 evaluations: exit 3, the table of the cells done (no model
+    rows), a report that is not complete, the analyses not run. The same command without the
+    budget then finishes the grid, and its table equals the one-shot run's."""
+    rates = tmp_path / "rates"
+    rates.mkdir()
+    (rates / "rates.json").write_text(json.dumps(
+        {"rates": {f"model:{m}": {"seconds": 86400.0, "units": 1.0} for m in ("awm", "icwm")}}))
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert main(_args(tiny_profile_file, out, "--executor", "serial", "--budget-minutes", "10",
+                      "--rates-from", str(rates), "--analysis", "all")) == 3
+    printed = capsys.readouterr().out
+    assert "time budget reached: 8 cells left for the next run" in printed
+    assert "analyses wait for the 8 cells left" in printed
+    rows = _table(out)
+    assert not [r for r in rows if r["row_kind"] == "model"]
+    assert {r["row_kind"] for r in rows} == {"discovery", "coverage"}
+    assert "Status: **complete**" not in (out / "give_way" / "tiny" / "report.md").read_text()
+    assert main(_args(tiny_profile_file, out, "--executor", "serial")) == 0
+    assert "ran 8 cells" in capsys.readouterr().out
+    assert _table(out) == _table(tiny_run)
+    # a budget shorter than any cell still starts a run's first cell: every run makes progress
+    assert main(_args(tiny_profile_file, tmp_path / "short", "--executor", "serial", "--budget-minutes", "1e-4")) == 3
+    assert "ran 1 cells" in capsys.readouterr().out
 
 
 def test_a_second_sweep_on_the_same_out_is_refused(tiny_run, tiny_profile_file, capsys):
