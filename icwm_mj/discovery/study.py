@@ -307,7 +307,11 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
     :class:`~icwm_mj.discovery.truth.CausalGraph` truth) ``shd_definite``, ``auroc_definite``,
     ``average_precision_definite``: the same scores without the ``atypical_entries`` (edges that
     act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
-    value at those entries) and, for ``matrix="typical"``, ``*_possible``: the same against the
+    value at those entries); ``shd_acting``, ``auroc_acting``, ``average_precision_acting`` (for a
+    truth of version >= 6): the definite scores with the truth's ``sub_resolution`` entries left out
+    too (``subresolution_entries``: mechanisms that act, in some or every state, but never by the
+    resolution, e.g. two_door's ``turn -> yaw``, so that an absent edge is scored only where the
+    input never acts at all) and, for ``matrix="typical"``, ``*_possible``: the same against the
     ``possible`` graph; ``*_stratified``: against the free-motion edges, with the edges typical only
     under contact or at a wall or joint limit left out). ``untestable``: ``(role, name)`` pairs
     (:func:`untestable_variables`) whose rows (``input``) / columns (``output``) the data cannot
@@ -360,6 +364,17 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
                        auroc_possible=pm["auroc"], true_edges_possible=float(np.asarray(poss, bool).sum()))
         out["auroc_definite"] = auroc(sft[None, :], t[None, :].astype(float))
         out["average_precision_definite"] = average_precision(sft[None, :], t[None, :].astype(float))
+        if getattr(truth, "counts_any", None) is not None:
+            # "acting": a mechanism under the resolution acts (the simulator shows it) without being
+            # required, so finding it is no error either (two_door's turn -> yaw: the torque turns the
+            # heading within the step in every state, by 0.3-0.45 sd of its one-step change)
+            weak = np.asarray(truth.sub("sub_resolution", m.inputs, m.outputs), bool) & keep
+            out["subresolution_entries"] = float(weak.sum())
+            act = keep & ~weak
+            t, b, sft = np.asarray(true, bool)[act], m.binary[act], m.soft[act]
+            out["shd_acting"] = float((t != b).sum())
+            out["auroc_acting"] = auroc(sft[None, :], t[None, :].astype(float))
+            out["average_precision_acting"] = average_precision(sft[None, :], t[None, :].astype(float))
     return out
 
 

@@ -15,7 +15,11 @@ step: no contact, no wall, no joint limit), so the graph is also stratified by r
 ``free_typical`` holds the edges of free motion, ``contact_only`` the ones that are typical only
 where something touches (a wall, the other agent) and are neither required nor an error.
 ``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0)
-is kept beside it. States are drawn from the training distribution by default: B worlds run
+is kept beside it. Each edge also keeps in how many states it acted at all (a response above
+``atol``, whatever its size: ``counts_any``), so a mechanism that acts but never reaches the
+resolution (``sub_resolution``: two_door's ``turn -> yaw``, the torque turning the heading within
+the step in every state by 0.3-0.45 sd of its one-step change, under the 0.5 tolerance) is told
+apart from an input that never acts. States are drawn from the training distribution by default: B worlds run
 the env's default expert in the σ-mixture, each world with its own σ from the training and
 evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so contacts, door openings and
 goal approaches appear as often as the datasets show them; ``sampler(sim, rng)`` replaces that
@@ -59,7 +63,7 @@ from icwm_mj.io import atomic_write_text
 
 __all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
 
-VERSION = 5          # bump when the measurement changes (invalidates caches)
+VERSION = 6          # bump when the measurement changes (invalidates caches)
 TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
 STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
 """σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
@@ -79,6 +83,8 @@ class CausalGraph:
         meta: env, obs mode, layout hash, seed, delta, atol, sampler, ...
         counts_free, valid_free: the same as ``counts`` / ``valid`` over the free-motion states only
             (None for a graph measured before the stratification).
+        counts_any: (n_in, n_out) int, in how many sampled states the edge acted at all (a response
+            above ``atol``, before the resolution rule; None for a graph measured before version 6).
     """
 
     inputs: tuple[str, ...]
@@ -89,6 +95,7 @@ class CausalGraph:
     meta: dict[str, Any]
     counts_free: np.ndarray | None = None
     valid_free: np.ndarray | None = None
+    counts_any: np.ndarray | None = None
 
     @property
     def fractions(self) -> np.ndarray:
@@ -121,6 +128,15 @@ class CausalGraph:
         return (c / np.maximum(v, 1) >= TYPICAL) & (c > 0) & ~self.free_typical
 
     @property
+    def sub_resolution(self) -> np.ndarray:
+        """(n_in, n_out) bool: the edge acts in some sampled state (a response above ``atol``) but in
+        none by the resolution: a real mechanism under the tolerance, neither required nor absent
+        (all False for a graph measured before version 6)."""
+        if self.counts_any is None:
+            return np.zeros(self.counts.shape, bool)
+        return (self.counts_any > 0) & (self.counts == 0)
+
+    @property
     def adjacency(self) -> np.ndarray:
         """Alias of :attr:`typical`."""
         return self.typical
@@ -137,11 +153,11 @@ class CausalGraph:
 
     def sub(self, matrix: str = "typical", inputs: Sequence[str] | None = None,
             outputs: Sequence[str] | None = None) -> np.ndarray:
-        """``typical`` / ``possible`` / ``fractions`` / ``free_typical`` / ``contact_only`` restricted to named
-        inputs x outputs."""
-        if matrix not in ("typical", "possible", "fractions", "free_typical", "contact_only"):
-            raise ValueError(f"matrix: expected typical, possible, fractions, free_typical or contact_only, "
-                             f"got {matrix!r}")
+        """``typical`` / ``possible`` / ``fractions`` / ``free_typical`` / ``contact_only`` /
+        ``sub_resolution`` restricted to named inputs x outputs."""
+        if matrix not in ("typical", "possible", "fractions", "free_typical", "contact_only", "sub_resolution"):
+            raise ValueError(f"matrix: expected typical, possible, fractions, free_typical, contact_only or "
+                             f"sub_resolution, got {matrix!r}")
         r, c = self._ix(inputs, outputs)
         return getattr(self, matrix)[np.ix_(r, c)]
 
@@ -161,7 +177,8 @@ class CausalGraph:
                            "counts": self.counts.tolist(), "valid": self.valid.tolist(),
                            "n_samples": self.n_samples, "meta": self.meta,
                            **({} if self.counts_free is None else {"counts_free": self.counts_free.tolist(),
-                                                                   "valid_free": self.valid_free.tolist()})},
+                                                                   "valid_free": self.valid_free.tolist()}),
+                           **({} if self.counts_any is None else {"counts_any": self.counts_any.tolist()})},
                           indent=None)
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -175,9 +192,9 @@ class CausalGraph:
                 raise ValueError(f"{path}: ground-truth file lacks field {key!r}")
         counts = np.asarray(d["counts"], dtype=np.int64)
         valid = np.asarray(d["valid"], dtype=np.int64) if "valid" in d else np.full_like(counts, d["n_samples"])
-        free = {k: np.asarray(d[k], dtype=np.int64) for k in ("counts_free", "valid_free") if k in d}
+        extra = {k: np.asarray(d[k], dtype=np.int64) for k in ("counts_free", "valid_free", "counts_any") if k in d}
         return cls(tuple(d["inputs"]), tuple(d["outputs"]), counts, valid, int(d["n_samples"]), d["meta"],
-                   free.get("counts_free"), free.get("valid_free"))
+                   extra.get("counts_free"), extra.get("valid_free"), extra.get("counts_any"))
 
 
 class _MixtureStates:
@@ -340,6 +357,7 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     with np.errstate(invalid="ignore", divide="ignore"):
         measured = ~np.isnan(resp)
         acted = measured & (resp > atol)
+        counts_any = acted.sum(axis=(0, 2)).astype(np.int64)
         if resolution:
             # inputs or outputs without spread in the sample (set states) keep the atol rule only
             free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
@@ -354,7 +372,8 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
             getattr(sampler, "__name__", "custom"), "typical_threshold": TYPICAL,
             "mean_response": gain.tolist(), "sd_input": sd_in.tolist(), "sd_step": sd_step.tolist(),
             "free_share": float(unconstrained.mean())}
-    graph = CausalGraph(names_in, names_out, counts, valid, n_worlds * rounds, meta, counts_free, valid_free)
+    graph = CausalGraph(names_in, names_out, counts, valid, n_worlds * rounds, meta, counts_free, valid_free,
+                        counts_any)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         graph.save(path)

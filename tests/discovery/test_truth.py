@@ -101,12 +101,24 @@ def test_heading_angle_is_measured_on_the_angle():
     # of its one-step change: under two_door's tolerance of 0.5 sd, over the general 0.1
     fine = ground_truth_graph("two_door", n_states=512, seed=0, cache=False, resolution=0.1)
     assert fine.fractions[fine.inputs.index("agent0.turn"), o_a] == 1.0
+    # ... so the truth keeps it apart from an input that never acts: acting (above atol) in every
+    # state, by the resolution in none (sub_resolution), while interact never moves the heading at all
+    for i in (0, 1):
+        t, o = g.inputs.index(f"agent{i}.turn"), g.outputs.index(f"agent{i}.yaw")
+        assert g.counts[t, o] == 0 and g.counts_any[t, o] == g.valid[t, o] == g.n_samples
+        assert g.sub_resolution[t, o]
+        k = g.inputs.index(f"agent{i}.interact")
+        assert g.counts_any[k, o] == 0 and not g.sub_resolution[k, o]
+    assert not (g.sub_resolution & g.possible).any()
+    assert (g.counts_any >= g.counts).all()
 
 
 def test_fractions_roundtrip_and_restriction(tmp_path):
     g = ground_truth_graph("give_way", n_states=256, seed=3, cache=False)
     again = CausalGraph.load(g.save(tmp_path / "g.json"))
     assert np.array_equal(again.fractions, g.fractions) and np.array_equal(again.possible, g.possible)
+    assert np.array_equal(again.counts_any, g.counts_any) and np.array_equal(again.sub_resolution, g.sub_resolution)
+    assert g.sub("sub_resolution", ["agent0.vx"], ["agent0.x"]).shape == (1, 1)
     sub = g.sub("typical", ["agent0.vx", "agent0.ux"], ["agent0.x", "agent0.vx"])
     assert sub.shape == (2, 2) and sub[0, 1] and sub[1, 1]
     with pytest.raises(KeyError, match="nope"):
