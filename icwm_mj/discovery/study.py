@@ -309,9 +309,9 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
     act in some, but under half, of the states; ``normalized_spectral_definite`` takes the truth's
     value at those entries); ``shd_acting``, ``auroc_acting``, ``average_precision_acting`` (for a
     truth of version >= 6): the definite scores with the truth's ``sub_resolution`` entries left out
-    too (``subresolution_entries``: mechanisms that act, in some or every state, but never by the
-    resolution, e.g. two_door's ``turn -> yaw``, so that an absent edge is scored only where the
-    input never acts at all) and, for ``matrix="typical"``, ``*_possible``: the same against the
+    too (``subresolution_entries``: mechanisms that act in at least half of the states but never
+    by the resolution, e.g. two_door's ``turn -> yaw``, so that an absent edge is scored only where
+    the input (almost) never acts) and, for ``matrix="typical"``, ``*_possible``: the same against the
     ``possible`` graph; ``*_stratified``: against the free-motion edges, with the edges typical only
     under contact or at a wall or joint limit left out). ``untestable``: ``(role, name)`` pairs
     (:func:`untestable_variables`) whose rows (``input``) / columns (``output``) the data cannot

@@ -14,16 +14,16 @@ all states and over the *free-motion* states alone (no MuJoCo constraint active 
 step: no contact, no wall, no joint limit), so the graph is also stratified by regime:
 ``free_typical`` holds the edges of free motion, ``contact_only`` the ones that are typical only
 where something touches (a wall, the other agent) and are neither required nor an error.
-``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0)
-is kept beside it. Each edge also keeps in how many states it acted at all (a response above
-``atol``, whatever its size: ``counts_any``), so a mechanism that acts but never reaches the
-resolution (``sub_resolution``: two_door's ``turn -> yaw``, the torque turning the heading within
-the step in every state by 0.3-0.45 sd of its one-step change, under the 0.5 tolerance) is told
-apart from an input that never acts. States are drawn from the training distribution by default: B worlds run
-the env's default expert in the σ-mixture, each world with its own σ from the training and
-evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so contacts, door openings and
-goal approaches appear as often as the datasets show them; ``sampler(sim, rng)`` replaces that
-with set states and uniform actions.
+``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0) is
+kept beside it. Each edge also keeps in how many states it acted at all (a response above
+``atol``, whatever its size: ``counts_any``), so a mechanism that acts in most states but never
+reaches the resolution (``sub_resolution``: two_door's ``turn -> yaw``, the torque turning the
+heading within the step in every state by 0.3-0.45 sd of its one-step change, under the 0.5
+tolerance) is told apart from an input that never acts. States are drawn from the training
+distribution by default: B worlds run the env's default expert in the σ-mixture, each world with
+its own σ from the training and evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so
+contacts, door openings and goal approaches appear as often as the datasets show them;
+``sampler(sim, rng)`` replaces that with set states and uniform actions.
 
 The discovery view's heading angles (two_door's ``agent{i}.yaw`` = atan2(sin, cos)) are inputs
 and outputs of their own: intervened by rotating the yaw joint by ``delta``, their response the
@@ -129,12 +129,13 @@ class CausalGraph:
 
     @property
     def sub_resolution(self) -> np.ndarray:
-        """(n_in, n_out) bool: the edge acts in some sampled state (a response above ``atol``) but in
-        none by the resolution: a real mechanism under the tolerance, neither required nor absent
-        (all False for a graph measured before version 6)."""
+        """(n_in, n_out) bool: the edge acts (a response above ``atol``) in at least half of the
+        states where it is measured, but in none by the resolution: a typical mechanism under the
+        tolerance, neither required nor absent. One that acts in fewer states (a rare contact) stays
+        absent. All False for a graph measured before version 6."""
         if self.counts_any is None:
             return np.zeros(self.counts.shape, bool)
-        return (self.counts_any > 0) & (self.counts == 0)
+        return (self.counts_any >= TYPICAL * np.maximum(self.valid, 1)) & (self.counts_any > 0) & (self.counts == 0)
 
     @property
     def adjacency(self) -> np.ndarray:

@@ -222,14 +222,16 @@ def test_untestable_entries_leave_the_definite_scores():
 def test_mechanisms_under_the_resolution_leave_the_acting_scores():
     """An input that acts on an output in every state, but never by the resolution (two_door's
     turn -> yaw), is neither a required edge nor an absent one: found, it is no error in the
-    acting scores; an input that never acts still is. The definite scores keep both."""
+    acting scores; an input that acts in only 2 of 10 states, never by the resolution, still is
+    (as one that never acts). The definite scores keep both."""
     from icwm_mj.discovery.mask import LaggedMask, soft_mask
     from icwm_mj.discovery.study import mask_scores
     from icwm_mj.discovery.truth import CausalGraph
 
     ins, outs = ("a", "u", "v"), ("a", "b")
     counts = np.array([[10, 0], [0, 0], [0, 0]])
-    acting = np.array([[10, 0], [0, 10], [0, 0]])                 # u -> b acts, under the resolution
+    # u -> b acts in every state, under the resolution; v -> b in 2 of 10 (a rare contact, stays absent)
+    acting = np.array([[10, 0], [0, 10], [0, 2]])
     valid = np.full((3, 2), 10)
     weak = CausalGraph(ins, outs, counts, valid, 10, {}, counts_any=acting)
     old = CausalGraph(ins, outs, counts, valid, 10, {})           # measured before version 6
@@ -238,9 +240,10 @@ def test_mechanisms_under_the_resolution_leave_the_acting_scores():
     p = np.array([[1e-9, 1.0], [1.0, 1e-9], [1.0, 1e-9]])          # a -> a, u -> b and v -> b found
     m = LaggedMask(ins, outs, p, soft_mask(p, 0.005), p <= 0.005, 0.005, 1.0, 1e-12, 1)
     new, before = mask_scores(m, weak), mask_scores(m, old)
-    assert new["shd_acting"] == 1 and new["subresolution_entries"] == 1        # only v -> b, which never acts
+    assert new["shd_acting"] == 1 and new["subresolution_entries"] == 1        # only v -> b, which (mostly) never acts
     assert new["shd_definite"] == before["shd_definite"] == 2                   # definite as before
-    assert new["auroc_definite"] == before["auroc_definite"] == 0.8 and new["auroc_acting"] == 0.875   # v -> b ties a -> a
+    assert new["auroc_definite"] == before["auroc_definite"] == 0.8
+    assert new["auroc_acting"] == 0.875                                         # v -> b ties a -> a
     assert "shd_acting" not in before                                           # no counts_any: not scored
     assert new["shd"] == before["shd"] == 2 and new["auroc"] == before["auroc"]  # typical scores unchanged
     blind = mask_scores(m, weak, untestable=[("input", "v")])
