@@ -41,7 +41,8 @@ CSV_FIELDS = ("env", "n_agents", "obs", "sigma", "seed", "algorithm", "profile",
               "seconds", "true_edges", "found_edges", "atypical_entries", "shd", "l1_shd", "frobenius",
               "frobenius_binary", "spectral", "spectral_binary", "normalized_spectral",
               "normalized_spectral_binary", "auroc", "average_precision", "shd_definite", "auroc_definite",
-              "average_precision_definite", "dropped")
+              "average_precision_definite", "shd_acting", "auroc_acting", "average_precision_acting",
+              "subresolution_entries", "dropped")
 
 
 def write_csv(path: Path, rows: list[dict], fields) -> None:
@@ -162,8 +163,8 @@ def report(out: Path = OUT) -> Path:
                   ("env", "obs", "algorithm", "metric", "rho", "p", "n", "n_sigma"))
         lines += [f"## Profile `{profile}`", ""]
         lines += ["### Mean metrics per σ (over seeds)", "",
-                  "| env | obs | alg | σ | runs | transitions | true edges | SHD | SHD definite | AUROC | AP | "
-                  "spectral (bin) | Frobenius (bin) | seconds |", "|" + "---|" * 14]
+                  "| env | obs | alg | σ | runs | transitions | true edges | SHD | SHD definite | SHD acting | "
+                  "AUROC | AUROC acting | AP | spectral (bin) | Frobenius (bin) | seconds |", "|" + "---|" * 16]
         for key in sorted({(r["env"], r["obs"], r["algorithm"]) for r in rows}):
             for s in sorted({r["sigma"] for r in rows}):
                 rs = [r for r in rows if (r["env"], r["obs"], r["algorithm"]) == key and r["sigma"] == s]
@@ -171,10 +172,15 @@ def report(out: Path = OUT) -> Path:
                     continue
 
                 def m(k, rs=rs):
-                    v = [r[k] for r in rs if isinstance(r[k], float) and np.isfinite(r[k])]
+                    v = [r.get(k) for r in rs if isinstance(r.get(k), float) and np.isfinite(r.get(k))]
                     return float(np.mean(v)) if v else float("nan")
+
+                def opt(k, nd):   # a score the older rows (truth before version 6) lack
+                    v = m(k)
+                    return "–" if math.isnan(v) else f"{v:.{nd}f}"
                 lines.append(f"| {key[0]} | {key[1]} | {key[2]} | {s:.2f} | {len(rs)} | {m('transitions'):.0f} | "
-                             f"{m('true_edges'):.0f} | {m('shd'):.1f} | {m('shd_definite'):.1f} | {_fmt(m('auroc'))} | "
+                             f"{m('true_edges'):.0f} | {m('shd'):.1f} | {m('shd_definite'):.1f} | "
+                             f"{opt('shd_acting', 1)} | {_fmt(m('auroc'))} | {opt('auroc_acting', 3)} | "
                              f"{_fmt(m('average_precision'))} | {_fmt(m('spectral_binary'), 2)} | "
                              f"{_fmt(m('frobenius_binary'), 2)} | {m('seconds'):.2f} |")
         lines += ["", "### Spearman(σ, metric) over all runs (ρ < 0 for an error metric, ρ > 0 for AUROC/AP, "
