@@ -35,13 +35,17 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
     grid = [tuple(b) for b in first["grid"]]
     held = {tuple(b) for _, rec in slices for b in rec["blocks"]}
     missing = [b for b in grid if b not in held]
+    unfinished = [rec for _, rec in slices if rec["done"] < rec["cells"]]
     commits = sorted({rec["commit"] for _, rec in slices})
     models = list(dict.fromkeys(m for _, rec in slices for m in rec["models"]))
     lines = [f"# {env} — profile `{first['profile']}`, assembled from {len(slices)} slice(s)", "",
              f"Command: `{command}`  ",
              f"Grid: {len(grid)} blocks (agents × obs × regime); these slices hold {len(grid) - len(missing)}"
              + (f"; **missing: {', '.join(f'{a} agents/{o}/{g}' for a, o, g in missing)}** — the claims below use "
-                "only the blocks held." if missing else "; the whole grid."), "",
+                "only the blocks held." if missing else "; the whole grid.")
+             + "".join(f" **Unfinished: slice {rec['slice']} holds {rec['done']} of its {rec['cells']} cells** "
+                       "(a run stopped or cut by `--budget-minutes`): its blocks enter the claims with the cells done."
+                       for rec in unfinished), "",
              ("Code: every slice ran at commit `" + commits[0] + "`." if len(commits) == 1 else
               f"**Code: the slices ran at {len(commits)} different commits** ({', '.join(f'`{c}`' for c in commits)};"
               " see the table): numbers of different slices come from different code versions."), "",

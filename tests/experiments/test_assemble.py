@@ -62,3 +62,20 @@ def test_a_partial_assembly_names_what_is_missing_and_bad_slices_are_refused(sli
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "x").exists()
+
+
+def test_an_unfinished_slice_is_named(tmp_path):
+    """A slice cut by --budget-minutes (its model cells priced at a day per unit) assembles, and
+    the report says how many of its cells it holds."""
+    rates = tmp_path / "rates"
+    rates.mkdir()
+    (rates / "rates.json").write_text(json.dumps(
+        {"rates": {f"model:{m}": {"seconds": 86400.0, "units": 1.0} for m in ("awm", "icwm")}}))
+    out = tmp_path / "runs"
+    assert _run(out, "--obs", "full", "--budget-minutes", "10", "--rates-from", str(rates)) == 3
+    folder = out / "give_way" / "tiny-slices" / "slices" / "obs=full"
+    rec = json.loads((folder / "slice.json").read_text())
+    assert 0 < rec["done"] < rec["cells"]
+    assert assemble(["--env", "give_way", "--slices", str(folder), "--out", str(tmp_path / "a")]) == 0
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert f"**Unfinished: slice obs=full holds {rec['done']} of its {rec['cells']} cells**" in report
