@@ -61,6 +61,7 @@ def main() -> None:
              ("icwm_input", "icwm", ModelConfig(n_agents=3), mask),
              ("icwm_matrix", "icwm", ModelConfig(n_agents=3, gate="matrix"), mask),
              ("ricwm_input", "ricwm", ModelConfig(n_agents=3, lag=2), mask),
+             ("ricwm_matrix", "ricwm", ModelConfig(n_agents=3, lag=2, gate="matrix"), mask),
              ("cvae", "cvae", ModelConfig(n_agents=3), mask)]
     make_model("awm", ModelConfig(), TrainConfig(epochs=1, n_threads=1, device="cpu", progress=False)).fit(val, val)
     print(f"n={n}, epochs={epochs}, batch 128, d_s={d_s}, d_a={d_a}")

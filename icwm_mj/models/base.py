@@ -308,8 +308,12 @@ class WorldModel:
         wt = None if w_tr is None else torch.as_tensor(w_tr, dtype=torch.float32, device=self.device)
         wv = None if w_va is None else torch.as_tensor(w_va, dtype=torch.float32, device=self.device)
 
+        def take(t: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+            """``t[rows]`` for a (K, B) index, as one index_select (the same rows, faster on CPU)."""
+            return t.index_select(0, rows.reshape(-1)).view(*rows.shape, *t.shape[1:])
+
         def batch_loss(rows: torch.Tensor) -> torch.Tensor:
-            return self._loss(x_tr[rows], y_tr[rows], None if wt is None else wt[rows])
+            return self._loss(take(x_tr, rows), take(y_tr, rows), None if wt is None else take(wt, rows))
 
         def val_score() -> torch.Tensor:
             total = torch.zeros(k, device=self.device)

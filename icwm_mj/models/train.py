@@ -96,6 +96,43 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+class FusedAdam:
+    """Adam exactly as ``torch.optim.Adam(params, lr, fused=True)`` computes it: the same aten kernel
+    (``torch._fused_adam_``) on the same state (zero moments, float32 step counts on the parameters'
+    device, betas 0.9 / 0.999, eps 1e-8), called directly on one list of parameters.
+
+    ``Optimizer.step`` spends about 0.5 ms per step in per-parameter Python (state lookup, grouping
+    by device and dtype, hooks) for a world model's ~20 tensors: a sixth of a C-VAE training step on
+    one CPU thread. This keeps the kernel and drops that. All parameters share one device and dtype
+    (a world model's do); one without a gradient is left as it is, as Adam leaves it.
+    """
+
+    def __init__(self, params, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
+        self.params = [p for p in params if p.requires_grad]
+        if len({(p.device, p.dtype) for p in self.params}) > 1:
+            raise ValueError("FusedAdam: parameters of one device and dtype only")
+        self.lr, (self.beta1, self.beta2), self.eps = float(lr), betas, eps
+        self.exp_avg = [torch.zeros_like(p, memory_format=torch.preserve_format) for p in self.params]
+        self.exp_avg_sq = [torch.zeros_like(p, memory_format=torch.preserve_format) for p in self.params]
+        self.steps = [torch.zeros((), dtype=torch.float32, device=p.device) for p in self.params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        live = [i for i, p in enumerate(self.params) if p.grad is not None]
+        if not live:
+            return
+        pick = (lambda xs: xs) if len(live) == len(self.params) else (lambda xs: [xs[i] for i in live])
+        params, steps = pick(self.params), pick(self.steps)
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(params, [p.grad for p in params], pick(self.exp_avg), pick(self.exp_avg_sq), [], steps,
+                           amsgrad=False, lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
+                           eps=self.eps, maximize=False, grad_scale=None, found_inf=None)
+
+
 def run_training(module: torch.nn.Module, members: int, n_train: int,
                  batch_loss: Callable[[torch.Tensor], torch.Tensor],
                  val_score: Callable[[], torch.Tensor], generators: Sequence[torch.Generator],
@@ -107,8 +144,8 @@ def run_training(module: torch.nn.Module, members: int, n_train: int,
         val_score: -> per-member validation score ``(K,)``, lower is better (run without grad).
         generators: per-member shuffling generators (CPU).
     """
-    # fused Adam: one kernel over all stacked parameters (halves the per-step overhead on CPU)
-    opt = torch.optim.Adam(module.parameters(), lr=config.lr, fused=True)
+    # fused Adam: one kernel over all stacked parameters, called without Optimizer.step's Python
+    opt = FusedAdam(module.parameters(), lr=config.lr)
     record = TrainRecord()
     best = torch.full((members,), float("inf"))
     best_epoch = torch.zeros(members, dtype=torch.long)
@@ -122,7 +159,7 @@ def run_training(module: torch.nn.Module, members: int, n_train: int,
         for i in range(0, n_train, config.batch_size):
             rows = perms[:, i:i + config.batch_size]
             loss = batch_loss(rows)
-            opt.zero_grad(set_to_none=True)
+            opt.zero_grad()
             loss.sum().backward()
             opt.step()
             total += loss.detach() * rows.shape[1]
