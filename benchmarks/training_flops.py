@@ -1,7 +1,8 @@
 """Training throughput of every world model against this machine's matmul peak, on one thread.
 
 Peak: the median GFLOP/s of a 512×512 float32 ``torch.mm`` and of a (5, 128, 64)×(5, 64, 64)
-``torch.bmm`` (the ensemble's grouped layer shape), measured in this run. Achieved: the usual
+``torch.bmm`` (the ensemble's grouped layer shape), measured in this run and again beside each case
+(the ratio uses the adjacent one; a fit under 10 s runs twice and the faster counts). Achieved: the usual
 6 × parameters × sample passes / wall seconds (forward 2, backward 4 FLOPs per parameter and
 sample; parameters of all K members, sample passes = training rows × epochs). The wall time is the
 whole ``fit``: data standardization, shuffling, every validation pass, early-stopping bookkeeping.
@@ -68,13 +69,18 @@ def main() -> None:
     print(f"{'case':<16}{'K':>3}{'params':>10}{'wall s':>9}{'GFLOP/s':>9}{'peak':>7}{'of peak':>9}")
     rows = []
     for k in (1, 5):
-        peak = peak_mm if k == 1 else peak_bmm
         for name, kind, cfg, m in cases:
             tcfg = TrainConfig(epochs=epochs, batch_size=128, patience=None, seed=0, ensemble_size=k, n_threads=1,
                                device="cpu", progress=False)
-            t0 = time.perf_counter()
-            model = make_model(kind, cfg, tcfg).fit(train, val, m)
-            wall = time.perf_counter() - t0
+            # the peak is measured again beside each case, and a short fit runs twice (the faster
+            # counts): on a shared machine the speed drifts by tens of percent within minutes
+            peak = peak_gflops(*(((512, 512), (512, 512), 20) if k == 1 else ((5, 128, 64), (5, 64, 64), 500)))
+            walls = []
+            while not walls or (len(walls) < 2 and walls[0] < 10.0):
+                t0 = time.perf_counter()
+                model = make_model(kind, cfg, tcfg).fit(train, val, m)
+                walls.append(time.perf_counter() - t0)
+            wall = min(walls)
             params = model.n_params * k
             achieved = 6 * params * n * model.record.epochs_run / wall / 1e9
             print(f"{name:<16}{k:>3}{params:>10}{wall:>9.2f}{achieved:>9.2f}{peak:>7.1f}{achieved / peak:>8.1%}")
