@@ -16,14 +16,14 @@ step: no contact, no wall, no joint limit), so the graph is also stratified by r
 where something touches (a wall, the other agent) and are neither required nor an error.
 ``typical`` (fraction >= 0.5) is what graphs are scored against; ``possible`` (fraction > 0) is
 kept beside it. Each edge also keeps in how many states it acted at all (a response above
-``atol``, whatever its size: ``counts_any``), so a mechanism that acts in most states but never
-reaches the resolution (``sub_resolution``: two_door's ``turn -> yaw``, the torque turning the
-heading within the step in every state by 0.3-0.45 sd of its one-step change, under the 0.5
-tolerance) is told apart from an input that never acts. States are drawn from the training
-distribution by default: B worlds run the env's default expert in the σ-mixture, each world with
-its own σ from the training and evaluation strengths (0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99), so
-contacts, door openings and goal approaches appear as often as the datasets show them;
-``sampler(sim, rng)`` replaces that with set states and uniform actions.
+``atol`` and at least a tenth of the resolution: ``counts_any``), so a mechanism that acts in
+most states but never reaches the resolution (``sub_resolution``: two_door's ``turn -> yaw``,
+the torque turning the heading within the step in every state by 0.3-0.45 sd of its one-step
+change, under the 0.5 tolerance) is told apart from an input that never acts. States are drawn
+from the training distribution by default: B worlds run the env's default expert in the
+σ-mixture, each world with its own σ from the training and evaluation strengths (0, 0.01, 0.25,
+0.5, 0.75, 0.9, 0.99), so contacts, door openings and goal approaches appear as often as the
+datasets show them; ``sampler(sim, rng)`` replaces that with set states and uniform actions.
 
 The discovery view's heading angles (two_door's ``agent{i}.yaw`` = atan2(sin, cos)) are inputs
 and outputs of their own: intervened by rotating the yaw joint by ``delta``, their response the
@@ -63,7 +63,7 @@ from icwm_mj.io import atomic_write_text
 
 __all__ = ["CausalGraph", "ground_truth_graph", "STATE_SIGMAS", "TYPICAL", "VERSION"]
 
-VERSION = 6          # bump when the measurement changes (invalidates caches)
+VERSION = 7          # bump when the measurement changes (invalidates caches)
 TYPICAL = 0.5        # an edge is typical if it acts in at least this fraction of states
 STATE_SIGMAS = (0.0, 0.01, 0.25, 0.5, 0.75, 0.9, 0.99)
 """σ of the worlds that draw the states: the training strengths and the evaluation sets'."""
@@ -84,7 +84,7 @@ class CausalGraph:
         counts_free, valid_free: the same as ``counts`` / ``valid`` over the free-motion states only
             (None for a graph measured before the stratification).
         counts_any: (n_in, n_out) int, in how many sampled states the edge acted at all (a response
-            above ``atol``, before the resolution rule; None for a graph measured before version 6).
+            above ``atol`` and a tenth of the resolution; None for a graph measured before version 6).
     """
 
     inputs: tuple[str, ...]
@@ -362,7 +362,12 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
         if resolution:
             # inputs or outputs without spread in the sample (set states) keep the atol rule only
             free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
-            acted &= (resp * scale[None, :, None, :] >= resolution) | free[None, :, None, :]
+            std_resp = resp * scale[None, :, None, :]
+            # "acts at all": a tenth of the resolution at least, so the solver's numerical
+            # cross-talk (give_way's vy -> x, responses of ~1e-9) does not count as a mechanism
+            counts_any = (acted & ((std_resp >= resolution / 10) | free[None, :, None, :])).sum(axis=(0, 2))
+            counts_any = counts_any.astype(np.int64)
+            acted &= (std_resp >= resolution) | free[None, :, None, :]
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
     f = unconstrained[:, None, :, None]
