@@ -317,8 +317,6 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
     (:func:`untestable_variables`) whose rows (``input``) / columns (``output``) the data cannot
     test: left out of the definite scores too, counted in ``untestable_entries`` (and the truth's
     edges among them in ``untestable_edges``)."""
-    from .metrics import auroc, average_precision
-
     check_setting(truth, **setting)      # env=, obs=, n_agents= of the data the mask came from
     true = truth.sub(matrix, m.inputs, m.outputs) if hasattr(truth, "sub") else np.asarray(truth)
     out = graph_metrics(m, true)
@@ -341,8 +339,8 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
         out["untestable_entries"] = float(blind.sum())
         out["untestable_edges"] = float((blind & np.asarray(true, bool)).sum())
         keep &= ~blind
-        t, b, sft = np.asarray(true, bool)[keep], m.binary[keep], m.soft[keep]
-        out["shd_definite"] = float((t != b).sum())
+        definite = _entry_scores(true, m, keep)
+        out["shd_definite"] = definite[0]
         # the spectral metric needs the whole matrix: the left-out entries take the truth's value
         # (typical = no edge there), so whatever the mask says there is no error
         left = ~keep
@@ -362,20 +360,25 @@ def mask_scores(m: LaggedMask, truth: Any, *, matrix: str = "typical",
             pm = graph_metrics(m, poss)
             out.update(normalized_spectral_possible=pm["normalized_spectral"], shd_possible=pm["shd"],
                        auroc_possible=pm["auroc"], true_edges_possible=float(np.asarray(poss, bool).sum()))
-        out["auroc_definite"] = auroc(sft[None, :], t[None, :].astype(float))
-        out["average_precision_definite"] = average_precision(sft[None, :], t[None, :].astype(float))
+        out["auroc_definite"], out["average_precision_definite"] = definite[1:]
         if getattr(truth, "counts_any", None) is not None:
             # "acting": a mechanism under the resolution acts (the simulator shows it) without being
             # required, so finding it is no error either (two_door's turn -> yaw: the torque turns the
             # heading within the step in every state, by 0.3-0.45 sd of its one-step change)
             weak = np.asarray(truth.sub("sub_resolution", m.inputs, m.outputs), bool) & keep
             out["subresolution_entries"] = float(weak.sum())
-            act = keep & ~weak
-            t, b, sft = np.asarray(true, bool)[act], m.binary[act], m.soft[act]
-            out["shd_acting"] = float((t != b).sum())
-            out["auroc_acting"] = auroc(sft[None, :], t[None, :].astype(float))
-            out["average_precision_acting"] = average_precision(sft[None, :], t[None, :].astype(float))
+            acting = _entry_scores(true, m, keep & ~weak)
+            out["shd_acting"], out["auroc_acting"], out["average_precision_acting"] = acting
     return out
+
+
+def _entry_scores(true: Any, m: LaggedMask, where: np.ndarray) -> tuple[float, float, float]:
+    """SHD, AUROC and average precision of ``m`` against ``true`` on the entries ``where`` only."""
+    from .metrics import auroc, average_precision
+
+    t, b, sft = np.asarray(true, bool)[where], m.binary[where], m.soft[where]
+    return (float((t != b).sum()), auroc(sft[None, :], t[None, :].astype(float)),
+            average_precision(sft[None, :], t[None, :].astype(float)))
 
 
 # ---------------------------------------------------------------------- the σ study

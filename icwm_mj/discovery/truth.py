@@ -129,13 +129,13 @@ class CausalGraph:
 
     @property
     def sub_resolution(self) -> np.ndarray:
-        """(n_in, n_out) bool: the edge acts (a response above ``atol``) in at least half of the
+        """(n_in, n_out) bool: the edge acts at all (``counts_any``) in at least half of the
         states where it is measured, but in none by the resolution: a typical mechanism under the
         tolerance, neither required nor absent. One that acts in fewer states (a rare contact) stays
         absent. All False for a graph measured before version 6."""
         if self.counts_any is None:
             return np.zeros(self.counts.shape, bool)
-        return (self.counts_any >= TYPICAL * np.maximum(self.valid, 1)) & (self.counts_any > 0) & (self.counts == 0)
+        return (self.counts_any >= TYPICAL * np.maximum(self.valid, 1)) & (self.counts == 0)
 
     @property
     def adjacency(self) -> np.ndarray:
@@ -358,17 +358,17 @@ def ground_truth_graph(env: str, *, obs: str = "full", n_agents: int | None = No
     with np.errstate(invalid="ignore", divide="ignore"):
         measured = ~np.isnan(resp)
         acted = measured & (resp > atol)
-        counts_any = acted.sum(axis=(0, 2)).astype(np.int64)
+        any_act = acted
         if resolution:
             # inputs or outputs without spread in the sample (set states) keep the atol rule only
             free = ((sd_in == 0) & ~switched)[:, None] | (sd_step == 0)[None, :]
             std_resp = resp * scale[None, :, None, :]
             # "acts at all": a tenth of the resolution at least, so the solver's numerical
             # cross-talk (give_way's vy -> x, responses of ~1e-9) does not count as a mechanism
-            counts_any = (acted & ((std_resp >= resolution / 10) | free[None, :, None, :])).sum(axis=(0, 2))
-            counts_any = counts_any.astype(np.int64)
+            any_act = acted & ((std_resp >= resolution / 10) | free[None, :, None, :])
             acted &= (std_resp >= resolution) | free[None, :, None, :]
     counts = acted.sum(axis=(0, 2)).astype(np.int64)
+    counts_any = any_act.sum(axis=(0, 2)).astype(np.int64)
     valid = measured.sum(axis=(0, 2)).astype(np.int64)
     f = unconstrained[:, None, :, None]
     counts_free = (acted & f).sum(axis=(0, 2)).astype(np.int64)

@@ -125,10 +125,10 @@ class FusedAdam:
         live = [i for i, p in enumerate(self.params) if p.grad is not None]
         if not live:
             return
-        pick = (lambda xs: xs) if len(live) == len(self.params) else (lambda xs: [xs[i] for i in live])
-        params, steps = pick(self.params), pick(self.steps)
+        params, exp_avg, exp_avg_sq, steps = ([xs[i] for i in live] for xs in
+                                              (self.params, self.exp_avg, self.exp_avg_sq, self.steps))
         torch._foreach_add_(steps, 1)
-        torch._fused_adam_(params, [p.grad for p in params], pick(self.exp_avg), pick(self.exp_avg_sq), [], steps,
+        torch._fused_adam_(params, [p.grad for p in params], exp_avg, exp_avg_sq, [], steps,
                            amsgrad=False, lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
                            eps=self.eps, maximize=False, grad_scale=None, found_inf=None)
 
