@@ -11,7 +11,8 @@ key names the whole chain of configs that produced it. Its folder is
 * ``log.txt`` — everything the stage printed;
 * ``done.json`` — written last, atomically and sealed (:func:`icwm_mj.io.write_manifest`):
   outputs, the size and SHA-256 of every artifact, the SHA-256 of each input cell's ``done.json``,
-  seconds, versions. A cell counts as finished only when its ``done.json`` is intact, every
+  seconds, versions, and a random id of this run, so that a recomputation is a new record even
+  when the clock cannot tell it from the first (a coarse clock and a run of milliseconds). A cell counts as finished only when its ``done.json`` is intact, every
   artifact still has its recorded hash, and every input is finished and unchanged since; anything
   else (an edit, a flipped byte, an input recomputed) makes it pending, so the next run recomputes
   it and everything downstream. (Cells of schema 1, written before the seal, are checked by their
@@ -33,6 +34,7 @@ import shutil
 import sys
 import time
 import traceback
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -228,6 +230,7 @@ def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn,
                 "seconds": seconds, "outputs": outputs or {}, "files": _artifacts(d), "versions": _versions(),
                 "inputs_done": {key: sha256_file(inputs[role] / "done.json") for role, key in cell.inputs.items()},
                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "host": platform.node(),
+                "run_id": uuid.uuid4().hex,
                 **({"node": node} if node else {}), "tags": cell.tags, "cost_units": cell.config.get("_units")}
         write_manifest(d / "done.json", done)
         return {"key": cell.key, "stage": cell.stage, "status": "done", "seconds": seconds}
