@@ -110,6 +110,22 @@ def test_a_recomputed_input_makes_its_consumers_stale(tmp_path):
     assert [store.status(c) for c in (data, model, ev)] == ["done", "pending", "pending"]
 
 
+def test_a_recomputation_is_a_new_record_on_a_stopped_clock(tmp_path, monkeypatch):
+    import shutil
+    import time
+
+    monkeypatch.setattr(time, "time", lambda: 1.8e9)              # a clock that cannot tell two runs apart
+    monkeypatch.setattr(time, "gmtime", lambda *a: time.struct_time((2027, 1, 1, 0, 0, 0, 4, 1, 0)))
+    (data, model, ev), stage = _chain(tmp_path)
+    seal = CellStore(tmp_path).path(data) / "done.json"
+    first = seal.read_bytes()
+    shutil.rmtree(seal.parent)
+    assert execute_cell(data, tmp_path, stage)["status"] == "done"
+    assert seal.read_bytes() != first                              # its run id differs
+    store = CellStore(tmp_path)
+    assert [store.status(c) for c in (data, model, ev)] == ["done", "pending", "pending"]
+
+
 def test_the_store_lock_admits_one_sweep(tmp_path):
     import subprocess
     import sys
