@@ -36,7 +36,7 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
     held = {tuple(b) for _, rec in slices for b in rec["blocks"]}
     missing = [b for b in grid if b not in held]
     unfinished = [rec for _, rec in slices if rec["done"] < rec["cells"]]
-    commits = sorted({rec["commit"] for _, rec in slices})
+    commits = sorted({c for _, rec in slices for c in _commits(rec)})
     models = list(dict.fromkeys(m for _, rec in slices for m in rec["models"]))
     lines = [f"# {env} — profile `{first['profile']}`, assembled from {len(slices)} slice(s)", "",
              f"Command: `{command}`  ",
@@ -48,13 +48,14 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
                        for rec in unfinished), "",
              ("Code: every slice ran at commit `" + commits[0] + "`." if len(commits) == 1 else
               f"**Code: the slices ran at {len(commits)} different commits** ({', '.join(f'`{c}`' for c in commits)};"
-              " see the table): numbers of different slices come from different code versions."), "",
+              " see the table; `unrecorded`: an invocation logged before commits were): numbers of different slices,"
+              " or of one slice's invocations, come from different code versions."), "",
              "| slice | blocks | cells done | core-min | wall min | commit | written (UTC) | report |",
              "|---|---|---|---|---|---|---|---|"]
     for d, rec in slices:
         blocks = "; ".join(f"{a}/{o}/{g}" for a, o, g in rec["blocks"])
         lines.append(f"| {rec['slice']} | {blocks} | {rec['done']} of {rec['cells']} | {rec['core_minutes']} | "
-                     f"{rec['wall_minutes']} | `{rec['commit']}` | {rec['written_at']} | "
+                     f"{rec['wall_minutes']} | {', '.join(f'`{c}`' for c in _commits(rec))} | {rec['written_at']} | "
                      f"[report]({_rel(d / 'report.md', out)}) |")
     claims = [("C3 — graph error falls with σ", claim_c3(r)),
               ("C4 — adversarial error falls with σ; ICWM / R-ICWM lowest at high σ",
@@ -76,6 +77,12 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
     lines += [f"![{name}](figures/{Path(fp).name})" for name, paths in figures.items() for fp in paths]
     lines += ["", "Every number and figure here is read from `results.parquet` (the slices' tables, concatenated).", ""]
     return atomic_write_text(out / "report.md", uniform_tables("\n".join(lines)))
+
+
+def _commits(rec: dict) -> list[str]:
+    """The commits a slice's cells were computed at (its invocations'; "unrecorded" for runs logged
+    before the commit was recorded) and the one that wrote its table."""
+    return list(dict.fromkeys([*rec.get("run_commits", []), rec["commit"]]))
 
 
 def _rel(path: Path, start: Path) -> str:

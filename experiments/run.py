@@ -106,8 +106,9 @@ def _append(path: Path, rec: dict) -> None:
 
 
 def invocations(log: list[dict], store, plan) -> list[dict]:
-    """One record per invocation: wall seconds; a start without an end was killed, and its wall
-    time runs to its last heartbeat (written every 30 s), or to the last cell it finished."""
+    """One record per invocation: wall seconds and commit (None where the log predates recording
+    it); a start without an end was killed, and its wall time runs to its last heartbeat (written
+    every 30 s), or to the last cell it finished."""
     starts = {r["id"]: r for r in log if r["event"] == "start" and not r.get("dry_run")}
     ends = {r["id"]: r for r in log if r["event"] == "end"}
     beats: dict[str, float] = {}
@@ -123,13 +124,14 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
     order = sorted(starts.values(), key=lambda r: r["time"])
     for i, s in enumerate(order):
         if s["id"] in ends:
-            out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False})
+            out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False,
+                        "commit": s.get("commit")})
         else:
             nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
             last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], s["time"])])
             explicit = any(r["event"] == "killed" and r["id"] == s["id"] for r in log)
             out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": explicit or i + 1 < len(order),
-                        "open": not explicit and i + 1 == len(order)})
+                        "open": not explicit and i + 1 == len(order), "commit": s.get("commit")})
     return out
 
 
@@ -230,7 +232,9 @@ def _sweep(args, profile, root, out_dir, store, plan, rates, command) -> int:
 
     log_path = out_dir / "runs.jsonl"
     run_id = f"{int(time.time() * 1000)}-{os.getpid()}"
-    _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command,
+    from icwm_mj.sweep.report import _git_commit
+
+    _append(log_path, {"event": "start", "id": run_id, "time": time.time(), "command": command, "commit": _git_commit(),
                        "executor": args.executor, "workers": args.workers})
     import threading
 

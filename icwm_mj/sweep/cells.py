@@ -12,11 +12,11 @@ key names the whole chain of configs that produced it. Its folder is
 * ``done.json`` — written last, atomically and sealed (:func:`icwm_mj.io.write_manifest`):
   outputs, the size and SHA-256 of every artifact, the SHA-256 of each input cell's ``done.json``,
   seconds, versions, and a random id of this run, so that a recomputation is a new record even
-  when the clock cannot tell it from the first (a coarse clock and a run of milliseconds). A cell counts as finished only when its ``done.json`` is intact, every
-  artifact still has its recorded hash, and every input is finished and unchanged since; anything
-  else (an edit, a flipped byte, an input recomputed) makes it pending, so the next run recomputes
-  it and everything downstream. (Cells of schema 1, written before the seal, are checked by their
-  artifacts' hashes only.);
+  when the clock cannot tell it from the first (a coarse clock and a run of milliseconds). A cell
+  counts as finished only when its ``done.json`` is intact, every artifact still has its recorded
+  hash, and every input is finished and unchanged since; anything else (an edit, a flipped byte,
+  an input recomputed) makes it pending, so the next run recomputes it and everything downstream.
+  (Cells of schema 1, written before the seal, are checked by their artifacts' hashes only.);
 * ``failed.json`` — instead of ``done.json`` when the stage raised: error and traceback.
 
 A run killed at any moment (``kill -9`` included) leaves cells without ``done.json``; the next run

@@ -33,7 +33,8 @@ def _blocks(p) -> list[list]:
 
 def write_slice_record(out_dir: Path, *, plan, store, runs: list[dict], command: str, whole) -> Path:
     """``out_dir/slice.json``: the slice's (agents, obs, regime) blocks and those of the ``whole``
-    profile it is cut from, its cells done, commit and wall time."""
+    profile it is cut from, its cells done, wall time, the commit that wrote it and those its
+    invocations ran at."""
     from icwm_mj.io import atomic_write_text
     from icwm_mj.sweep.report import _git_commit, stage_times
 
@@ -44,7 +45,8 @@ def write_slice_record(out_dir: Path, *, plan, store, runs: list[dict], command:
            "cells": sum(t["cells"] for t in times.values()), "done": sum(t["done"] for t in times.values()),
            "core_minutes": round(sum(t["seconds"] for t in times.values()) / 60, 1),
            "wall_minutes": round(sum(x.get("wall_seconds", 0.0) for x in runs) / 60, 1),
-           "commit": _git_commit(), "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+           "commit": _git_commit(), "run_commits": [x.get("commit") or "unrecorded" for x in runs],
+           "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "command": command}
     return atomic_write_text(out_dir / SLICE_FILE, json.dumps(rec, indent=1))
 

@@ -39,6 +39,8 @@ def test_slices_assemble_to_the_whole_grid(sliced, tmp_path):
     rec = json.loads((slices[1] / "slice.json").read_text())
     assert rec["blocks"] == [[2, "noisy", "normal"]] and rec["grid"] == [[2, "full", "normal"], [2, "noisy", "normal"]]
     assert rec["done"] == rec["cells"] > 0
+    assert rec["run_commits"] and set(rec["run_commits"]) == {rec["commit"]}     # every invocation's commit
+    assert f"at `{rec['commit']}`" in (slices[1] / "report.md").read_text()
     assert assemble(["--env", "give_way", "--slices", *map(str, slices), "--out", str(tmp_path / "a")]) == 0
     whole, parts = _rows(base / "results.parquet"), _rows(tmp_path / "a" / "results.parquet")
     assert len(parts) == len(whole) > 100 and parts == whole
@@ -47,6 +49,21 @@ def test_slices_assemble_to_the_whole_grid(sliced, tmp_path):
     links = re.findall(r"\[report\]\(([^)]+)\)", report)
     assert len(links) == 2 and all((tmp_path / "a" / link).is_file() for link in links)
     assert any((tmp_path / "a" / "figures").glob("*.png"))
+
+
+def test_a_slice_resumed_at_another_commit_says_so(sliced, tmp_path):
+    import shutil
+
+    slices = sorted((sliced / "give_way" / "tiny-slices" / "slices").iterdir())
+    copy = tmp_path / "slices" / slices[0].name
+    shutil.copytree(slices[0], copy)
+    rec = json.loads((copy / "slice.json").read_text())
+    rec["run_commits"] = ["unrecorded", rec["commit"]]              # a first run logged before commits were
+    (copy / "slice.json").write_text(json.dumps(rec))
+    assert assemble(["--env", "give_way", "--slices", str(copy), "--out", str(tmp_path / "a")]) == 0
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "**Code: the slices ran at 2 different commits**" in report
+    assert f"| `unrecorded`, `{rec['commit']}` |" in report
 
 
 def test_a_partial_assembly_names_what_is_missing_and_bad_slices_are_refused(sliced, tmp_path, capsys):
