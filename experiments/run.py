@@ -123,15 +123,15 @@ def invocations(log: list[dict], store, plan) -> list[dict]:
     out = []
     order = sorted(starts.values(), key=lambda r: r["time"])
     for i, s in enumerate(order):
+        run = {"id": s["id"], "commit": s.get("commit")}
         if s["id"] in ends:
-            out.append({"id": s["id"], "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False,
-                        "commit": s.get("commit")})
+            out.append({**run, "wall_seconds": ends[s["id"]]["time"] - s["time"], "killed": False})
         else:
             nxt = order[i + 1]["time"] if i + 1 < len(order) else float("inf")
             last = max([t for t in finished if s["time"] <= t < nxt] + [beats.get(s["id"], s["time"])])
             explicit = any(r["event"] == "killed" and r["id"] == s["id"] for r in log)
-            out.append({"id": s["id"], "wall_seconds": last - s["time"], "killed": explicit or i + 1 < len(order),
-                        "open": not explicit and i + 1 == len(order), "commit": s.get("commit")})
+            out.append({**run, "wall_seconds": last - s["time"], "killed": explicit or i + 1 < len(order),
+                        "open": not explicit and i + 1 == len(order)})
     return out
 
 

@@ -385,6 +385,7 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
     done_cells = sum(t["done"] for t in times.values())
     wall = sum(x.get("wall_seconds", 0.0) for x in runs)
     complete = done_cells == total_cells
+    commit = _git_commit()
     per_run = ", ".join(f"{x.get('wall_seconds', 0) / 60:.1f} min"
                         + (f" at `{x['commit']}`" if x.get("commit") else " (commit unrecorded)")
                         + (" (killed)" if x.get("killed") else "")
@@ -398,8 +399,8 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
                 "check. The paper-size results are under `results/ENV/`.", ""]
     out += [
            f"Command: `{command}`  ",
-           f"Code: commit `{_git_commit()}`; {_versions()}"
-           + ("" if {x.get("commit") for x in runs} <= {_git_commit()} else
+           f"Code: commit `{commit}`; {_versions()}"
+           + ("" if {x.get("commit") for x in runs} <= {commit} else
               " — **its cells were computed by invocations at other or unrecorded commits** (below)") + "  ",
            f"Status: **{'complete' if complete else 'PARTIAL'}** — {done_cells} of {total_cells} cells done.  ",
            f"Wall time: **{wall / 60:.1f} min** over {len(runs)} invocation(s) "
