@@ -9,13 +9,17 @@ different code versions (icwm_mj.sweep.slices)."""
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 from pathlib import Path
 
 
-def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
-    """Write ``out/results.parquet|csv``, ``out/figures/`` and ``out/report.md``; returns the report."""
+def assemble(folders: list[Path], out: Path, env: str, command: str, profile_file: Path | None = None) -> Path:
+    """Write ``out/results.parquet|csv``, ``out/figures/`` and ``out/report.md``; returns the report.
+
+    ``profile_file``: the profile TOML the slices were cut from, when not ``experiments/profiles/ENV.toml``
+    (the missing blocks' cost estimate rebuilds their plan from it)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -65,6 +69,9 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
     lines += [f"| {t} | **{c['verdict']}** |" for t, c in claims]
     for t, c in claims:
         lines += ["", f"### {t}", "", c["text"], "", f"Verdict: **{c['verdict']}**."]
+    if missing:
+        lines += ["", "## Blocks not run: their cost", "",
+                  *_not_run(env, first["profile"], profile_file, held, missing, [d for d, _ in slices])]
     lines += ["", "## Baselines", "", baseline_section(r), "", "## Coverage", "", coverage_section(r)]
     for d, rec in slices:                            # each slice's analyses, as that slice's run wrote them
         for md in sorted(d.glob("*.md")):
@@ -77,6 +84,56 @@ def assemble(folders: list[Path], out: Path, env: str, command: str) -> Path:
     lines += [f"![{name}](figures/{Path(fp).name})" for name, paths in figures.items() for fp in paths]
     lines += ["", "Every number and figure here is read from `results.parquet` (the slices' tables, concatenated).", ""]
     return atomic_write_text(out / "report.md", uniform_tables("\n".join(lines)))
+
+
+BUDGET_MINUTES = 140
+"""The budget of one run in the commands the report gives (a slice must fit 150 min)."""
+
+
+def _not_run(env: str, profile: str, profile_file: Path | None, held: set, missing: list,
+             folders: list[Path]) -> list[str]:
+    """What each missing block costs at the held slices' measured rates (their ``rates.json``), per
+    stage and per cell, and the commands that run it: the report's statement for blocks too long
+    for this machine (two_door's high regime) as for those merely not run yet."""
+    from icwm_mj.sweep.plan import build_plan, measured_rates, stage_costs
+    from icwm_mj.sweep.profile import ProfileError, load_profile
+
+    def cells(block):
+        a, o, g = block
+        p = load_profile(env, profile, path=profile_file, overrides={"agents": [a], "obs": [o], "use_regimes": [g]})
+        return build_plan(p, experts={}).cells
+
+    try:
+        rates = measured_rates(folders)
+        shared = {c.key for b in held for c in cells(b)}   # a block's truth and evaluation sets may be held
+        costs = {b: stage_costs([c for c in cells(b) if c.key not in shared], rates) for b in missing}
+    except (ProfileError, ValueError) as err:
+        return [f"Not estimated: {err}."]
+    several = len({a for a, _, _ in [*held, *missing]}) > 1
+    lines = ["Estimated from the seconds per unit (transition, or training row × epoch × member) the held "
+             "slices measured (`rates.json`; a stage they did not measure is priced at the planner's default "
+             "rate, marked *), for the cells a block does not share with a held one. Wall minutes assume "
+             "perfect packing; the analyses (`--analysis all`) come on top, once the whole grid is done.", "",
+             "| block | stage | cells | core-min per cell | core-min |", "|---|---|---|---|---|"]
+    totals = {}
+    for b, per in costs.items():
+        totals[b] = sum(s["core_seconds"] for s in per.values()) / 60
+        for st, s in per.items():
+            lines.append(f"| {b[0]}/{b[1]}/{b[2]} | {st}{'' if s['measured'] else ' *'} | {s['cells']} | "
+                         f"{s['core_seconds'] / 60 / s['cells']:.3g} | {s['core_seconds'] / 60:.1f} |")
+        lines.append(f"| {b[0]}/{b[1]}/{b[2]} | **total** | {sum(s['cells'] for s in per.values())} | | "
+                     f"**{totals[b]:.0f}** |")
+    lines += ["", "| block | core-min | wall min, 2 cores | budgeted runs (2 cores) | wall min, 16-core Ray cluster | "
+              "command |", "|---|---|---|---|---|---|"]
+    for b, total in totals.items():
+        a, o, g = b
+        cmd = (f"python -m experiments.run --env {env} --profile {profile}" + (f" --agents {a}" if several else "")
+               + f" --obs {o} --regime {g}")
+        runs = max(1, math.ceil(total / 2 / BUDGET_MINUTES))
+        lines.append(f"| {a}/{o}/{g} | {total:.0f} | {total / 2:.0f} | {runs} | "
+                     f"{total / 16:.0f} | `{cmd} --budget-minutes {BUDGET_MINUTES}` (rerun until it exits 0), or "
+                     f"`{cmd} --executor ray --address HOST:6379 --out /shared/runs` |")
+    return lines
 
 
 def _commits(rec: dict) -> list[str]:
@@ -97,13 +154,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--slices", nargs="+", required=True, type=Path,
                     help="slice folders (OUT/ENV/PROFILE/slices/NAME, or their committed copies)")
     ap.add_argument("--out", required=True, type=Path, help="where results.parquet, figures/ and report.md go")
+    ap.add_argument("--profile-file", default=None, type=Path,
+                    help="the profile TOML the slices were cut from (default experiments/profiles/ENV.toml)")
     args = ap.parse_args(argv)
     from icwm_mj.sweep.slices import AssembleError
 
     command = "python -m experiments.assemble " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     try:
-        report = assemble(args.slices, args.out, args.env, command)
+        report = assemble(args.slices, args.out, args.env, command, profile_file=args.profile_file)
     except AssembleError as err:
         print(f"experiments.assemble: {err}", file=sys.stderr)
         return 2

@@ -293,6 +293,18 @@ def estimate(cell: Cell, rates: dict[str, float]) -> float:
     return base * units
 
 
+def stage_costs(cells: Iterable[Cell], rates: dict[str, float]) -> dict[str, dict[str, Any]]:
+    """Per stage of ``cells`` (in :data:`STAGE_ORDER`): how many, their estimated core-seconds, and
+    whether a measured rate priced them (else :data:`DEFAULT_RATES`)."""
+    out: dict[str, dict[str, Any]] = {}
+    for c in cells:
+        s = out.setdefault(c.stage, {"cells": 0, "core_seconds": 0.0, "measured": True})
+        s["cells"] += 1
+        s["core_seconds"] += estimate(c, rates)
+        s["measured"] &= rate_key(c) in rates
+    return {st: out[st] for st in STAGE_ORDER if st in out}
+
+
 def describe(plan: Plan, store: CellStore, rates: dict[str, float], workers: int) -> tuple[str, dict]:
     """The dry-run text: per stage total / done / failed / pending cells and the estimated seconds left."""
     rows, left_total = [], 0.0

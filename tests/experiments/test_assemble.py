@@ -69,7 +69,20 @@ def test_a_slice_resumed_at_another_commit_says_so(sliced, tmp_path):
 def test_a_partial_assembly_names_what_is_missing_and_bad_slices_are_refused(sliced, tmp_path, capsys):
     slices = sorted((sliced / "give_way" / "tiny-slices" / "slices").iterdir())
     assert assemble(["--env", "give_way", "--slices", str(slices[0]), "--out", str(tmp_path / "one")]) == 0
-    assert "**missing: 2 agents/noisy/normal**" in (tmp_path / "one" / "report.md").read_text()
+    report = (tmp_path / "one" / "report.md").read_text()
+    assert "**missing: 2 agents/noisy/normal**" in report
+    assert "Not estimated: profile: preset 'tiny-slices' not in" in report      # the default profile file lacks it
+    assert assemble(["--env", "give_way", "--slices", str(slices[0]), "--out", str(tmp_path / "one"),
+                     "--profile-file", str(TINY)]) == 0
+    cost = (tmp_path / "one" / "report.md").read_text().split("## Blocks not run: their cost")[1].split("\n## ")[0]
+    stages = re.findall(r"^\| 2/noisy/normal \| (\w+)( \*)? \| (\d+) \| ([\d.e-]+) \| ([\d.]+) \|$", cost, re.M)
+    counts = {st: int(n) for st, _, n, _, _ in stages}
+    # the noisy block's own cells (its truth and evaluation sets are not the full block's), each priced
+    # at a rate the full slice measured (no '*'), at a positive cost per cell
+    assert set(counts) == {"dataset", "truth", "discovery", "score", "baseline", "model", "evaluate"}
+    assert counts["model"] == counts["evaluate"] == 4 and counts["dataset"] == 4
+    assert all(not star and float(per) > 0 for _, star, _, per, _ in stages)
+    assert "--obs noisy --regime normal --budget-minutes 140` (rerun until it exits 0)" in cost
     capsys.readouterr()
     for argv, message in (([str(slices[0]), str(slices[0])], "is in both"),
                           ([str(tmp_path)], "is not a slice folder"),
