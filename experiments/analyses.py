@@ -48,6 +48,52 @@ def replicate_limits(values: Sequence[str] | None) -> dict[str | None, int]:
     return out
 
 
+def run_analyses(ctx, names: Sequence[str], opts: dict[str, AnalysisOptions], processes: int = 1,
+                 log: str = "run") -> int:
+    """Run the analyses ``names`` (with ``opts[name]``) on ``ctx``'s sweep; their rows and report
+    sections join ``ctx`` in the order of ``names``, and a failing one leaves a "FAILED" section
+    without losing the others. Returns how many failed.
+
+    ``processes > 1`` runs that many analyses at once, each in a spawned process: they share nothing
+    but the cell store, where a cell two of them need (a probe set) is computed once, under its
+    lock (:func:`icwm_mj.sweep.cells.execute_cell`), so the rows are those of a run one after another. (navigation's four-agent analyses took 60 min on one core while the other
+    idled: uncertainty 38, mask ablation 11, error density 10.)"""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    jobs = [(ctx.env, ctx.profile, ctx.root, ctx.out_dir, ctx.plan, name, opts[name], log) for name in names]
+    if processes > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(min(processes, len(jobs)), mp_context=get_context("spawn")) as pool:
+            outcomes = list(pool.map(_analysis, *zip(*jobs)))
+    else:
+        outcomes = [_analysis(*job) for job in jobs]
+    for name, (rows, sections, error) in zip(names, outcomes):
+        ctx.rows += rows
+        ctx.report_sections += sections
+        if error:
+            ctx.add_report_section(f"Analysis {name}: FAILED", f"`{error}`")
+    return sum(error is not None for *_, error in outcomes)
+
+
+def _analysis(env, profile, root, out_dir, plan, name: str, opts: AnalysisOptions, log: str):
+    """One analysis in a context of its own: (its rows, its report sections, the error or None)."""
+    import time
+    import traceback
+
+    from icwm_mj.sweep import CellStore, SweepContext
+
+    ctx = SweepContext(env, profile, root, out_dir, plan, CellStore(root))
+    t0, error = time.time(), None
+    print(f"[{log}] analysis {name} ...", flush=True)
+    try:
+        ANALYSES[name](ctx, opts)
+        print(f"[{log}] analysis {name}: {time.time() - t0:.0f} s", flush=True)
+    except Exception as err:  # noqa: BLE001 - one failing analysis does not lose the others
+        traceback.print_exc()
+        error = f"{type(err).__name__}: {err}"
+    return ctx.rows, ctx.report_sections, error
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m experiments.analyses --env ENV --profile P [--analysis NAME ...]``: run the
     analyses on the sweep cells finished so far, without running the sweep (safe beside a running
@@ -55,7 +101,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     analyses' files and ``analyses.md`` (every section) into ``OUT/ENV/PROFILE``."""
     import argparse
     import sys
-    import time
 
     from icwm_mj.sweep import CellStore, SweepContext, build_plan, load_profile
 
@@ -72,6 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "one analysis, e.g. 2 error-density=1")
     ap.add_argument("--uncertainty-sigmas", nargs="+", type=float, default=None,
                     help=f"σ of the spine-and-cloud fits (default {DEFAULT_OPTIONS.uncertainty_sigmas})")
+    ap.add_argument("--workers", type=int, default=1, help="analyses run at once, each in its own process")
     ap.add_argument("--render-only", action="store_true",
                     help="only re-render NAME.md and analyses.md from the NAME.json files already there")
     ap.add_argument("--matrix-sigmas", nargs="*", type=float, default=None,
@@ -94,19 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     pins = json.loads(pins_path.read_text()) if pins_path.exists() else {}
     experts = {(k.split("|")[0], int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
     ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))
-    names = list(ANALYSES) if args.analysis == ["all"] else args.analysis
-    failed = 0
-    for name in ([] if args.render_only else names):
-        t0 = time.time()
-        print(f"[analyses] {name} ...", flush=True)
-        try:
-            ANALYSES[name](ctx, dataclasses.replace(opts, replicates=limits.get(name, limits.get(None))))
-            print(f"[analyses] {name}: {time.time() - t0:.0f} s", flush=True)
-        except Exception:  # noqa: BLE001 - one failing analysis does not lose the others
-            import traceback
-
-            traceback.print_exc()
-            failed += 1
+    names = [] if args.render_only else list(ANALYSES) if args.analysis == ["all"] else args.analysis
+    failed = run_analyses(ctx, names, {n: dataclasses.replace(opts, replicates=limits.get(n, limits.get(None)))
+                                       for n in names}, processes=args.workers, log="analyses")
     atomic_write_text(out_dir / "analyses.md", uniform_tables(f"# {args.env}: out-of-distribution analyses (profile "
                                                               f"`{args.profile}`, cells finished so far)\n\n"
                                                               + report_sections(ctx)))

@@ -288,25 +288,16 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
     elif args.analysis:
         import dataclasses
 
-        from experiments.analyses import ANALYSES, options, replicate_limits
+        from experiments.analyses import ANALYSES, options, replicate_limits, run_analyses
         from icwm_mj.sweep.context import SweepContext
 
         limits = replicate_limits(args.analysis_replicates)
         opts = options(ablation_sigmas=args.ablation_sigmas)
-
         ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
-        names = list(ANALYSES) if args.analysis == "all" else [args.analysis]
-        for name in names:                            # names were checked in main, before the sweep
-            t0 = time.time()
-            print(f"[run] analysis {name} ...")
-            try:
-                ANALYSES[name](ctx, dataclasses.replace(opts, replicates=limits.get(name, limits.get(None))))
-                print(f"[run] analysis {name}: {time.time() - t0:.0f} s")
-            except Exception as err:  # noqa: BLE001 - one failing analysis does not lose the others
-                import traceback
-
-                traceback.print_exc()
-                ctx.add_report_section(f"Analysis {name}: FAILED", f"`{type(err).__name__}: {err}`")
+        names = list(ANALYSES) if args.analysis == "all" else [args.analysis]   # checked in main, before the sweep
+        # the local pool's workers run whole analyses side by side; serial and Ray runs keep them here
+        per = {n: dataclasses.replace(opts, replicates=limits.get(n, limits.get(None))) for n in names}
+        run_analyses(ctx, names, per, processes=args.workers if args.executor == "local" else 1)
         rows += ctx.rows
     pq_path, csv_path = write_results(rows, out_dir)
     from icwm_mj.viz.sweep import all_figures

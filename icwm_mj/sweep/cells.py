@@ -210,10 +210,34 @@ def execute_cell(cell: Cell, root: str | os.PathLike, stage_fn: StageFn,
     Exceptions become ``failed.json`` (the sweep goes on).
     """
     store = CellStore(root)
-    d = store.path(cell)
     rec = store.done_record(cell)
-    if rec is not None:
-        return {"key": cell.key, "stage": cell.stage, "status": "cached", "seconds": rec.get("seconds", 0.0)}
+    if rec is None:
+        with _computing(store, cell):
+            rec = store.done_record(cell)            # done by another process while this one waited
+            if rec is None:
+                return _execute(cell, store, stage_fn, node)
+    return {"key": cell.key, "stage": cell.stage, "status": "cached", "seconds": rec.get("seconds", 0.0)}
+
+
+@contextlib.contextmanager
+def _computing(store: CellStore, cell: Cell):
+    """Hold an exclusive ``flock`` on ``cells/.locks/KEY.lock`` while ``cell`` is computed, so two
+    processes that reach the same cell (two analyses run side by side that share a probe set)
+    compute it once: the second waits and finds it done, instead of deleting the first one's folder."""
+    import fcntl
+
+    path = store.root / "cells" / ".locks" / f"{cell.key}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _execute(cell: Cell, store: CellStore, stage_fn: StageFn, node: str | None) -> dict[str, Any]:
+    d = store.path(cell)
     if d.exists():                       # left over from a killed or failed run: start clean
         shutil.rmtree(d)
     d.mkdir(parents=True)

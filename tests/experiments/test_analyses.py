@@ -133,3 +133,28 @@ def test_the_cli_flags_become_explicit_options_not_globals():
     o = options(ablation_sigmas=[0.5], matrix_sigmas=[], uncertainty_sigmas=[0.99])
     assert (o.ablation_sigmas, o.matrix_sigmas, o.uncertainty_sigmas) == ((0.5,), (), (0.99,))
     assert DEFAULT_OPTIONS.matrix_sigmas == (0.01, 0.5, 0.99) and DEFAULT_OPTIONS.replicates is None
+
+
+def test_analyses_side_by_side_give_the_rows_of_a_run_one_after_another(analysed, tmp_path):
+    """The local pool's two workers run whole analyses in spawned processes; recomputed from
+    scratch (the analysis cells removed), rows and sections equal the serial run's."""
+    import shutil
+
+    out = tmp_path / "runs"
+    shutil.copytree(analysed, out, ignore=shutil.ignore_patterns("analysis-*"))
+    assert not list((out / "cells").glob("analysis-*"))
+    argv = [a if a != "serial" else "local" for a in _args(out, "--report-only", "--analysis", "all", "--workers", "2")]
+    assert main(argv) == 0
+    assert main(_args(analysed, "--report-only", "--analysis", "all")) == 0     # the serial rows (cached cells)
+
+    def analysis_rows(root):
+        rows = pq.read_table(root / "give_way" / "tiny" / "results.parquet").to_pylist()
+        return sorted(json.dumps(r, sort_keys=True, default=str) for r in rows if r["row_kind"].startswith("analysis:"))
+
+    serial, parallel = analysis_rows(analysed), analysis_rows(out)
+    assert len(parallel) == len(serial) > 50 and parallel == serial
+    sections = [ln for ln in (out / "give_way" / "tiny" / "report.md").read_text().splitlines() if ln.startswith("## ")]
+    assert sections == [ln for ln in (analysed / "give_way" / "tiny" / "report.md").read_text().splitlines()
+                        if ln.startswith("## ")]
+    assert len(list((out / "cells").glob("analysis-*/*/done.json"))) == len(
+        list((analysed / "cells").glob("analysis-*/*/done.json")))

@@ -1,4 +1,5 @@
 import json
+import time
 
 from icwm_mj.io import atomic_write_text
 from icwm_mj.sweep.cells import Cell, CellStore, execute_cell
@@ -145,3 +146,28 @@ def test_the_store_lock_admits_one_sweep(tmp_path):
         assert other.returncode != 0 and "in use by a sweep (pid" in other.stderr
     with CellStore(tmp_path).lock():                             # released
         pass
+
+
+def test_two_processes_reaching_one_cell_compute_it_once(tmp_path):
+    """Two analyses side by side may share a cell: the second waits for the first and finds it done
+    (before the per-cell lock it deleted the folder the first was writing)."""
+    import threading
+
+    calls = []
+
+    def slow(cell, folder, inputs):
+        calls.append(folder)
+        time.sleep(0.3)
+        (folder / "out.txt").write_text("x")
+        return {}
+
+    cell = Cell("analysis:probe", {"n": 1}, {})
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(execute_cell(cell, tmp_path, slow))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and sorted(r["status"] for r in results) == ["cached", "done"]
+    assert (CellStore(tmp_path).path(cell) / "out.txt").read_text() == "x"
+    assert CellStore(tmp_path).done_record(cell) is not None
