@@ -56,8 +56,9 @@ def run_analyses(ctx, names: Sequence[str], opts: dict[str, AnalysisOptions], pr
 
     ``processes > 1`` runs that many analyses at once, each in a spawned process: they share nothing
     but the cell store, where a cell two of them need (a probe set) is computed once, under its
-    lock (:func:`icwm_mj.sweep.cells.execute_cell`), so the rows are those of a run one after another. (navigation's four-agent analyses took 60 min on one core while the other
-    idled: uncertainty 38, mask ablation 11, error density 10.)"""
+    lock (:func:`icwm_mj.sweep.cells.execute_cell`), so the rows are those of a run one after
+    another. (navigation's four-agent analyses took 60 min on one core while the other idled:
+    uncertainty 38, mask ablation 11, error density 10.)"""
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 

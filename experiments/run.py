@@ -293,7 +293,7 @@ def _outputs(args, profile, root, out_dir, store, plan, summary, command, run) -
 
         limits = replicate_limits(args.analysis_replicates)
         opts = options(ablation_sigmas=args.ablation_sigmas)
-        ctx = SweepContext(args.env, profile, root, out_dir, plan, store, workers=args.workers)
+        ctx = SweepContext(args.env, profile, root, out_dir, plan, store)
         names = list(ANALYSES) if args.analysis == "all" else [args.analysis]   # checked in main, before the sweep
         # the local pool's workers run whole analyses side by side; serial and Ray runs keep them here
         per = {n: dataclasses.replace(opts, replicates=limits.get(n, limits.get(None))) for n in names}

@@ -53,7 +53,6 @@ class SweepContext:
         out_dir: this run's output folder (``root/ENV/PROFILE``): results, figures, report.
         plan: the sweep's :class:`Plan` (``plan.cells``, ``plan.select(stage, **tags)``).
         store: the :class:`CellStore` (``store.path(cell)``, ``store.is_done(cell)``).
-        workers: parallel workers the analyses may use (they run cells one at a time here).
     """
 
     env: str
@@ -62,7 +61,6 @@ class SweepContext:
     out_dir: Path
     plan: Plan
     store: CellStore
-    workers: int = 1
     rows: list[dict[str, Any]] = field(default_factory=list)
     report_sections: list[tuple[str, str]] = field(default_factory=list)
     cells_seen: int = 0
