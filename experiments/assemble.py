@@ -133,6 +133,11 @@ def _not_run(env: str, profile: str, profile_file: Path | None, held: set, missi
         lines.append(f"| {a}/{o}/{g} | {total:.0f} | {total / 2:.0f} | {runs} | "
                      f"{total / 16:.0f} | `{cmd} --budget-minutes {BUDGET_MINUTES}` (rerun until it exits 0), or "
                      f"`{cmd} --executor ray --address HOST:6379 --out /shared/runs` |")
+    model = sum(per.get("model", {}).get("core_seconds", 0.0) for per in costs.values()) / 60
+    if model:
+        lines += ["", f"Model cells are {model / sum(totals.values()):.0%} of these estimates: on a machine with a "
+                  "CUDA GPU, `--device cuda` trains them there (their keys do not change; each cell's `done.json` "
+                  "records the device)."]
     return lines
 
 

@@ -75,6 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--refresh-experts", action="store_true",
                     help="re-resolve each setting's default expert instead of the ones pinned in OUT/ENV/PROFILE/"
                          "experts.json at the first run (a new expert means new datasets and everything after)")
+    ap.add_argument("--device", default=None, choices=("cpu", "cuda"),
+                    help="where the model cells train (default: the profile's, cpu); a cell's key does not "
+                         "depend on it, its done.json records it (the analyses' refits stay on the CPU)")
     ap.add_argument("--no-progress", action="store_true")
     return ap
 
@@ -145,6 +148,16 @@ def main(argv: list[str] | None = None) -> int:
         if importlib.util.find_spec("ray") is None:   # one line, exit 2, nothing written
             print("experiments.run: --executor ray needs Ray: pip install -e '.[ray]'", file=sys.stderr)
             return 2
+    if args.device == "cuda" and not (args.dry_run or args.where or args.ls or args.report_only):
+        import torch
+
+        if not torch.cuda.is_available():            # refused before any cell runs
+            print("experiments.run: --device cuda: no CUDA device is available here", file=sys.stderr)
+            return 2
+    if args.device:                                   # read by the model stage, in every worker it spawns
+        from icwm_mj.sweep.stages import DEVICE_ENV
+
+        os.environ[DEVICE_ENV] = args.device
     if args.workers < 1:
         print(f"experiments.run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2

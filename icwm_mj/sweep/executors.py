@@ -126,7 +126,10 @@ class _Ray:
         self.root = root
         self.started = not ray.is_initialized()
         if self.started:
-            env = {"env_vars": {"OMP_NUM_THREADS": "1"}}
+            from icwm_mj.sweep.stages import DEVICE_ENV
+
+            env = {"env_vars": {"OMP_NUM_THREADS": "1",              # and --device, to every node's workers
+                                **({DEVICE_ENV: os.environ[DEVICE_ENV]} if os.environ.get(DEVICE_ENV) else {})}}
             if address:
                 ray.init(address=address, runtime_env=env, log_to_driver=False)
             else:

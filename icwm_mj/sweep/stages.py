@@ -187,10 +187,19 @@ def stage_score(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
     return {"graph_error": scores.get("normalized_spectral"), "shd": scores.get("shd")}
 
 
+DEVICE_ENV = "ICWM_DEVICE"
+"""Environment variable naming where model cells train (``experiments.run --device``), overriding
+the cell's ``train_config.device`` without entering its key: the same computation, up to the
+rounding of another device; the cell's outputs record the device used."""
+
+
 def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, Any]:
+    import os
+
     import torch
 
     from icwm_mj.models import ModelConfig, TrainConfig, make_model
+    from icwm_mj.models.train import resolve_device
 
     torch.set_num_threads(1)
     c = cell.config
@@ -203,12 +212,14 @@ def stage_model(cell: Cell, folder: Path, inputs: dict[str, Path]) -> dict[str, 
         if tuple(m.inputs) != tuple(names) or tuple(m.outputs) != tuple(tr.state_names):
             raise RuntimeError("mask: variable names differ from the dataset's")
         mask = np.asarray(m.binary, dtype=float) if c["mask_kind"] == "binary" else np.asarray(m.soft, dtype=float)
-    model = make_model(c["kind"], ModelConfig(**c["model_config"]), TrainConfig(**c["train_config"]))
+    device = os.environ.get(DEVICE_ENV)
+    train = TrainConfig(**{**c["train_config"], **({"device": device} if device else {})})
+    model = make_model(c["kind"], ModelConfig(**c["model_config"]), train)
     model.fit(fit, val, mask=mask)
     model.save(folder / "model")
     rec = model.record
     return {"epochs_run": rec.epochs_run, "train_seconds": rec.seconds, "best_epoch": list(rec.best_epoch),
-            "n_train": int(fit.n), "n_val": int(val.n)}
+            "n_train": int(fit.n), "n_val": int(val.n), "device": str(resolve_device(train.device))}
 
 
 def _error_row(pred: np.ndarray, target: np.ndarray, states: np.ndarray) -> dict[str, float]:

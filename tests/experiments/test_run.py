@@ -154,6 +154,23 @@ def test_local_pool_matches_serial(tiny_run, tiny_profile_file, tmp_path):
     assert a == b
 
 
+def test_device_flag_trains_the_model_cells_there_and_records_it(tiny_run, tiny_profile_file, tmp_path, monkeypatch,
+                                                                  capsys):
+    import torch
+
+    monkeypatch.setenv("ICWM_DEVICE", "")          # undone after the test: main sets it for its workers
+    assert main(_args(tiny_profile_file, tmp_path, "--executor", "local", "--workers", "2", "--device", "cpu")) == 0
+    assert _table(tmp_path) == _table(tiny_run)    # the same cells, keys and numbers
+    outs = [json.loads(p.read_text())["outputs"] for p in (tmp_path / "cells" / "model").glob("*/done.json")]
+    assert len(outs) >= 4 and {o["device"] for o in outs} == {"cpu"}
+    if not torch.cuda.is_available():
+        capsys.readouterr()
+        assert main(_args(tiny_profile_file, tmp_path / "cuda", "--device", "cuda")) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == ["experiments.run: --device cuda: no CUDA device is available here"]
+        assert not (tmp_path / "cuda").exists()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
