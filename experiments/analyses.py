@@ -110,6 +110,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--profile", default="smoke")
     ap.add_argument("--profile-file", default=None)
     ap.add_argument("--out", default="runs")
+    ap.add_argument("--agents", type=int, nargs="+", default=None,
+                    help="a slice, as experiments.run cut it: its files go to OUT/ENV/PROFILE/slices/NAME")
+    ap.add_argument("--obs", nargs="+", default=None, help="a slice's observation modes (as experiments.run)")
+    ap.add_argument("--regime", nargs="+", default=None, help="a slice's collection regimes (as experiments.run)")
     ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
@@ -128,16 +132,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts = options(ablation_sigmas=args.ablation_sigmas, matrix_sigmas=args.matrix_sigmas,
                    uncertainty_sigmas=args.uncertainty_sigmas)
     from icwm_mj.sweep.profile import ProfileError
+    from icwm_mj.sweep.slices import slice_name
 
+    overrides = {k: v for k, v in (("agents", args.agents), ("obs", args.obs), ("use_regimes", args.regime)) if v}
     try:
-        profile = load_profile(args.env, args.profile, path=args.profile_file)
+        profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
     except ProfileError as err:                       # a bad env or preset: one line, exit 2, nothing written
         print(f"experiments.analyses: {err}", file=sys.stderr)
         return 2
     root = Path(args.out)
-    out_dir = root / args.env / args.profile
+    slice_ = slice_name({"agents": args.agents, "obs": args.obs, "regime": args.regime})
+    out_dir = root / args.env / args.profile / ("slices/" + slice_ if slice_ else "")
     out_dir.mkdir(parents=True, exist_ok=True)
-    pins_path = out_dir / "experts.json"      # the experts experiments.run pinned at the sweep's first run
+    pins_path = root / args.env / args.profile / "experts.json"   # pinned by experiments.run's first run
     pins = json.loads(pins_path.read_text()) if pins_path.exists() else {}
     experts = {(k.split("|")[0], int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
     ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))

@@ -158,3 +158,23 @@ def test_analyses_side_by_side_give_the_rows_of_a_run_one_after_another(analysed
                         if ln.startswith("## ")]
     assert len(list((out / "cells").glob("analysis-*/*/done.json"))) == len(
         list((analysed / "cells").glob("analysis-*/*/done.json")))
+
+
+def test_analyses_of_a_slice_go_to_its_folder_and_into_the_assembled_report(tmp_path):
+    """experiments.analyses --obs cuts the slice as experiments.run did, beside its sweep (a slice
+    whose first replicates are done can have its analyses before its last models)."""
+    from experiments.analyses import main as analyses_main
+    from experiments.assemble import main as assemble
+
+    out = tmp_path / "runs"
+    base = ["--env", "give_way", "--profile", "tiny-slices", "--profile-file", str(TINY), "--out", str(out)]
+    assert main([*base, "--obs", "full", "--no-progress", "--executor", "serial"]) == 0
+    sweep_cells = set((out / "cells").glob("*/*/done.json"))
+    assert analyses_main([*base, "--obs", "full", "--analysis", "structure"]) == 0
+    folder = out / "give_way" / "tiny-slices" / "slices" / "obs=full"
+    assert (folder / "structure.json").exists() and "Structure vs error" in (folder / "structure.md").read_text()
+    assert not (out / "give_way" / "tiny-slices" / "structure.json").exists()
+    new = set((out / "cells").glob("*/*/done.json")) - sweep_cells
+    assert new and all(p.parent.parent.name.startswith("analysis-") for p in new)     # no sweep cell ran
+    assert assemble(["--env", "give_way", "--slices", str(folder), "--out", str(tmp_path / "a")]) == 0
+    assert "## Slice obs=full: Structure vs error" in (tmp_path / "a" / "report.md").read_text()
