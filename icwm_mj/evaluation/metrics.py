@@ -102,13 +102,23 @@ def delta_variance(pred: np.ndarray, target: np.ndarray, missing: float | None =
 def nearest_training_distance(train: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(n_points,) Euclidean distance from each row of ``points`` to its nearest row of ``train``,
     both ``(n, d)`` and in the same (standardized) units: how far an evaluation state lies outside
-    what the model was trained on."""
-    from scipy.spatial import cKDTree
+    what the model was trained on.
+
+    An exact brute-force search in BLAS-sized blocks (scikit-learn's): on states of 16-20
+    dimensions a k-d tree prunes little, least for the far-off adversarial states: it took 3-9x
+    longer on real two_door / navigation sets (most of a baseline cell's time), 8-26x on Gaussian
+    ones (``benchmarks/coverage.py``). The neighbour is found so, its distance recomputed
+    from the difference (exact for near-duplicates too)."""
+    from sklearn.neighbors import NearestNeighbors
 
     tr, pt = np.asarray(train, np.float64), np.asarray(points, np.float64)
     if tr.ndim != 2 or pt.ndim != 2 or tr.shape[1] != pt.shape[1] or not len(tr):
         raise MetricInputError(f"train/points: need (n, d) arrays with one d, got {tr.shape} and {pt.shape}")
-    return cKDTree(tr).query(pt, k=1)[0]
+    if not len(pt):
+        return np.zeros(0)
+    idx = NearestNeighbors(n_neighbors=1, algorithm="brute").fit(tr).kneighbors(pt, return_distance=False)[:, 0]
+    diff = pt - tr[idx]          # the distance again from the difference: |a|² + |b|² - 2ab loses tiny ones
+    return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
 
 def rse(mse_model: float, mse_reference: float) -> float:

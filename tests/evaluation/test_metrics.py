@@ -250,3 +250,21 @@ def test_errors_skip_the_missing_sentinel_and_entries_entering_view():
     assert mse(pred, target) > 1000                                        # the sentinel counted as a value
     assert np.isclose(target_variance(target, M), np.var([0.1, 0.2, 0.3, 0.4]) + np.var([1.0, 1.5, 2.0]))
     assert np.isclose(delta_variance(pred, target, M), mse(pred, target, M) / target_variance(target, M))
+
+
+def test_nearest_training_distance_is_the_exact_nearest_neighbour() -> None:
+    from scipy.spatial import cKDTree
+
+    from icwm_mj.evaluation.metrics import nearest_training_distance
+
+    rng = np.random.default_rng(0)
+    train, points = rng.normal(size=(3000, 18)), rng.normal(size=(500, 18)) * 3.0
+    points[:5] = train[:5] + 1e-6                                   # near-duplicates: tiny distances exact too
+    d = nearest_training_distance(train, points)
+    ref = np.sqrt(((points[:, None, :] - train[None, :, :]) ** 2).sum(-1)).min(axis=1)
+    assert d.shape == (500,) and np.allclose(d, ref, rtol=1e-10, atol=1e-12)
+    assert np.allclose(d, cKDTree(train).query(points)[0], rtol=1e-10, atol=1e-12)
+    assert np.allclose(d[:5], 1e-6 * np.sqrt(18), rtol=1e-6)
+    assert nearest_training_distance(train, points[:0]).shape == (0,)
+    with pytest.raises(Exception, match="train/points"):
+        nearest_training_distance(train, points[:, :3])
