@@ -8,11 +8,13 @@ dimensions (navigation 4 agents, two_door), 3,000 evaluation states near the tra
 CPU seconds (``time.process_time``), alternating rounds, the median counts; the distances agree
 to the printed tolerance. The last line is one JSON object {"rows": [...]}.
 
-    python benchmarks/coverage.py
+    python benchmarks/coverage.py            # 80,000 training states
+    python benchmarks/coverage.py --quick    # 20,000
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import time
@@ -25,11 +27,14 @@ from icwm_mj.evaluation.metrics import nearest_training_distance
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="20,000 training states instead of 80,000")
+    n_train = 20_000 if ap.parse_args().quick else 80_000
     rng = np.random.default_rng(0)
     rows = []
     with threadpool_limits(1):
         for d in (16, 20):
-            train = rng.normal(size=(80_000, d))
+            train = rng.normal(size=(n_train, d))
             for name, scale in (("near", 1.0), ("far", 3.0)):
                 points = rng.normal(size=(3_000, d)) * scale
                 times = {"ours": [], "kdtree": []}
