@@ -10,7 +10,6 @@ The analyses themselves live in :mod:`icwm_mj.analyses` (one module per analysis
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -131,22 +130,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     limits = replicate_limits(args.replicates)
     opts = options(ablation_sigmas=args.ablation_sigmas, matrix_sigmas=args.matrix_sigmas,
                    uncertainty_sigmas=args.uncertainty_sigmas)
+    from icwm_mj.sweep.plan import read_expert_pins
     from icwm_mj.sweep.profile import ProfileError
-    from icwm_mj.sweep.slices import slice_name
+    from icwm_mj.sweep.slices import slice_dir, slice_overrides
 
-    overrides = {k: v for k, v in (("agents", args.agents), ("obs", args.obs), ("use_regimes", args.regime)) if v}
     try:
-        profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
+        profile = load_profile(args.env, args.profile, path=args.profile_file,
+                               overrides=slice_overrides(args.agents, args.obs, args.regime))
     except ProfileError as err:                       # a bad env or preset: one line, exit 2, nothing written
         print(f"experiments.analyses: {err}", file=sys.stderr)
         return 2
     root = Path(args.out)
-    slice_ = slice_name({"agents": args.agents, "obs": args.obs, "regime": args.regime})
-    out_dir = root / args.env / args.profile / ("slices/" + slice_ if slice_ else "")
+    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pins_path = root / args.env / args.profile / "experts.json"   # pinned by experiments.run's first run
-    pins = json.loads(pins_path.read_text()) if pins_path.exists() else {}
-    experts = {(k.split("|")[0], int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
+    experts = read_expert_pins(root / args.env / args.profile / "experts.json")   # experiments.run's pins
     ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))
     names = [] if args.render_only else list(ANALYSES) if args.analysis == ["all"] else args.analysis
     failed = run_analyses(ctx, names, {n: dataclasses.replace(opts, replicates=limits.get(n, limits.get(None)))

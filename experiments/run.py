@@ -175,31 +175,22 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--analysis: unknown analysis {args.analysis!r} (known: all, {', '.join(ANALYSES)})")
         replicate_limits(args.analysis_replicates)
 
-    overrides = {}
-    if args.agents:
-        overrides["agents"] = args.agents
-    if args.obs:
-        overrides["obs"] = args.obs
-    if args.regime:
-        overrides["use_regimes"] = args.regime
+    from icwm_mj.sweep.plan import read_expert_pins
     from icwm_mj.sweep.profile import ProfileError
+    from icwm_mj.sweep.slices import slice_dir, slice_overrides
 
     try:
-        profile = load_profile(args.env, args.profile, path=args.profile_file, overrides=overrides)
+        profile = load_profile(args.env, args.profile, path=args.profile_file,
+                               overrides=slice_overrides(args.agents, args.obs, args.regime))
     except ProfileError as err:                       # a bad env, preset or key: one line, exit 2
         print(f"experiments.run: {err}", file=sys.stderr)
         return 2
     root = Path(args.out).resolve()
-    from icwm_mj.sweep.slices import slice_name
-
-    slice_ = slice_name({"agents": args.agents, "obs": args.obs, "regime": args.regime})
-    # a slice (--agents / --obs / --regime) keeps its outputs apart; the experts stay pinned per profile
-    out_dir = root / args.env / args.profile / ("slices/" + slice_ if slice_ else "")
+    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime)
     store = CellStore(root)
     t_plan = time.time()
-    pins_path = root / args.env / args.profile / "experts.json"
-    pins = {} if args.refresh_experts or not pins_path.exists() else json.loads(pins_path.read_text())
-    experts = {tuple(k.split("|")[:1]) + (int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
+    pins_path = root / args.env / args.profile / "experts.json"      # pinned per profile, not per slice
+    experts = {} if args.refresh_experts else read_expert_pins(pins_path)
     plan = build_plan(profile, experts=experts)
     if args.where or args.ls:
         return _lookup(args, plan, store)

@@ -94,6 +94,15 @@ def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
     return kinds
 
 
+def read_expert_pins(path: Path) -> dict[tuple[str, int, str], str]:
+    """``OUT/ENV/PROFILE/experts.json`` (``"env|agents|obs": expert id``, written by a sweep's first
+    run) as :func:`build_plan`'s ``experts``; empty when there is no file."""
+    if not Path(path).exists():
+        return {}
+    pins = json.loads(Path(path).read_text())
+    return {(k.split("|")[0], int(k.split("|")[1]), k.split("|")[2]): v for k, v in pins.items()}
+
+
 def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
     """All cells of ``profile``'s sweep.
 

@@ -27,6 +27,19 @@ def slice_name(filters: dict[str, list | None]) -> str | None:
     return ",".join(parts) or None
 
 
+def slice_overrides(agents: list | None, obs: list | None, regime: list | None) -> dict[str, list]:
+    """The profile overrides of the CLI's slice filters (``--agents / --obs / --regime``)."""
+    return {k: v for k, v in (("agents", agents), ("obs", obs), ("use_regimes", regime)) if v}
+
+
+def slice_dir(root: Path, env: str, profile: str, agents: list | None, obs: list | None,
+              regime: list | None) -> Path:
+    """Where a run's outputs (and its analyses') go: ``OUT/ENV/PROFILE``, or
+    ``OUT/ENV/PROFILE/slices/NAME`` for a slice, which keeps them apart from the other slices'."""
+    name = slice_name({"agents": agents, "obs": obs, "regime": regime})
+    return Path(root) / env / profile / ("slices/" + name if name else "")
+
+
 def _blocks(p) -> list[list]:
     return [[a, o, g.name] for a in p.agents for o in p.obs for g in p.regimes]
 
