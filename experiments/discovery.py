@@ -14,13 +14,16 @@ each graph against the ground truth (``typical`` edges), and writes ``--out`` (d
 
 Each finished run is kept under ``data/discovery/ENV/PROFILE/runs`` and reused (interrupt and
 rerun to resume). ``--report`` only regenerates the report from the CSVs; ``--from-runs`` writes the
-tables from the runs finished so far (a study still running elsewhere).
+tables from the runs finished so far (a study still running elsewhere). ``--set KEY=VALUE`` runs the
+study with one of the env's discovery settings changed (e.g. ``px_own_past_when_determined=1e-3``),
+its runs kept apart under ``runs-KEY=VALUE``; such a study is not written to ``results/discovery``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -29,7 +32,7 @@ import numpy as np
 
 from icwm_mj.discovery.study import METRICS, STUDY_SIGMAS, sigma_study, spearman_table
 from icwm_mj.io import atomic_write_text
-from icwm_mj.settings import env_names
+from icwm_mj.settings import DiscoverySettings, env_names, settings_for
 
 OUT = Path("runs/discovery")
 ENVS = tuple(sorted(env_names()))
@@ -223,6 +226,25 @@ def _verdict(d: dict) -> str:
     return "no significant trend"
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings (VALUE as JSON; a bare word as a string) as DiscoverySettings
+    overrides; an unknown key or a malformed item is a ValueError that names it."""
+    fields = {f.name for f in dataclasses.fields(DiscoverySettings)}
+    out = {}
+    for item in items:
+        key, eq, raw = item.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        if key not in fields:
+            raise ValueError(f"--set {key}: not a DiscoverySettings field (known: {', '.join(sorted(fields))})")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        out[key] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", choices=ENVS, action="append", help="env (repeat for several; default all)")
@@ -234,14 +256,25 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--report", action="store_true", help="only regenerate the report from the CSVs")
     ap.add_argument("--from-runs", action="store_true",
                     help="write each env's table from the runs finished so far (no new runs), then report")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override one of the env's DiscoverySettings for this study (VALUE as JSON, "
+                         "e.g. px_own_past_when_determined=1e-3; repeat); its runs are kept apart")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     envs = args.env or list(ENVS)
+    try:
+        overrides = parse_overrides(args.set)
+    except ValueError as err:
+        raise SystemExit(f"experiments.discovery: {err}") from None
+    if overrides and out.resolve() == Path("results/discovery").resolve():
+        raise SystemExit("experiments.discovery: --set: results/discovery holds the env defaults' study; "
+                         "write an override's study elsewhere (--out)")
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "".join(f"-{k}={v}" for k, v in sorted(overrides.items()))
     if args.from_runs:
         for env in envs:
-            runs = Path("data/discovery") / env / args.profile / "runs" / "runs"
+            runs = Path("data/discovery") / env / args.profile / f"runs{tag}" / "runs"
             rows = [json.loads(f.read_text()) for f in sorted(runs.glob("*.json"))]
             for r in rows:        # runs written before rows named their expert: read the dataset's
                 if not r.get("expert"):
@@ -252,10 +285,11 @@ def main(argv: list[str] | None = None) -> None:
                 truth_figure(env, out)
     elif not args.report:
         for env in envs:
-            runs = Path("data/discovery") / env / args.profile / "runs"
+            runs = Path("data/discovery") / env / args.profile / f"runs{tag}"
+            settings = dataclasses.replace(settings_for(env).discovery, **overrides) if overrides else None
             rows = sigma_study(env, args.profile, out=runs, obs_modes=args.obs, sigmas=STUDY_SIGMAS,
                                seeds=tuple(range(args.seeds or (5 if args.profile == "paper" else 2))),
-                               progress=not args.no_progress)
+                               settings=settings, progress=not args.no_progress)
             write_csv(out / f"{env}-{args.profile}.csv", rows, CSV_FIELDS)
             truth_figure(env, out)
     for t in out.glob("*-*.csv"):

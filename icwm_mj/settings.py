@@ -68,6 +68,10 @@ class DiscoverySettings:
             (``icwm_mj.discovery.study.discover_episodes``). 0 adds none.
         own_past: PCMCI+'s PC1 conditions every test X -> Y_t on Y_{t-1} too (our extension,
             :func:`icwm_mj.discovery.pcmci.pcmciplus`; False is tigramite's PC1).
+        px_own_past_when_determined: where X's lagged parents determine X (1 − R² at most this),
+            PCMCI+'s MCI conditions keep only X's own past (our extension,
+            :func:`icwm_mj.discovery.pcmci.pcmciplus`; None is tigramite's MCI). Matters only with
+            ``max_conds_px`` > 0 or None.
         missing_flag: the value marking masked entries.
         discretize: run on the discretized view (cells, heading quadrant, door states, action
             signs; G² needs discrete data).
@@ -90,6 +94,7 @@ class DiscoverySettings:
     max_conds_px: int | None = 0
     max_conds_dim: int | None = 3
     own_past: bool = False
+    px_own_past_when_determined: float | None = None
     heading: str = "angle"
     thrust: bool = True
     noise: float = 0.0
@@ -286,6 +291,8 @@ SETTINGS: dict[str, EnvSettings] = {s.env: s for s in (
         # angle (cos/sin: 17.2 / 108.8); max_conds_px unlimited (px 0: 17.2 / 93.2, px 1: 8.6 /
         # 76.6); own_past off (on: 14.2 / 48.2). G² on the discretized view (seed 0, σ = 0.99):
         # AUROC 0.907 vs 0.896 but SHD 37 vs 11, and PC with G² takes minutes
+        # px_own_past_when_determined stays off: 1e-3 finds vyaw -> yaw at σ = 0.99 (SHD definite
+        # 2.4 instead of 3.6) but adds 3.6-11.6 definite errors at σ <= 0.75 (docs/measurements.md)
         discovery=DiscoverySettings(ci_test="parcorr", noise=0.01, threshold_actions=("interact",),
                                     truth_resolution=0.5, max_conds_px=None)),
 )}

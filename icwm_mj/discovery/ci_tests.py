@@ -158,6 +158,14 @@ class CITest:
         self._fill(tests, keys)
         return [self._cache[k] for k in keys]
 
+    def residual_fraction(self, x: int, z: Sequence[int]) -> float:
+        """1 − R² of node ``x`` regressed linearly on nodes ``z``, in the units this test
+        correlates (values, or normal scores), over the samples where all of them are observed:
+        how much of ``x`` a test conditioned on ``z`` has left to see. 1.0 for an empty ``z``;
+        0.0 for an ``x`` constant there. Only the correlation-based tests have it."""
+        raise NotImplementedError(f"{self.name or type(self).__name__}: no residual_fraction "
+                                  "(a partial-correlation test has one)")
+
     # -- internals -----------------------------------------------------------------------
     @staticmethod
     def _key(x: int, y: int, z: Sequence[int]) -> tuple[tuple, tuple[int, ...]]:
@@ -215,13 +223,17 @@ class CITest:
         self.cells_read += rows.size * self.samples.n_nodes
         return self._build(rows)
 
-    def _evaluate(self, tests: list[Test], keys: list[tuple]) -> None:
+    def _set_key(self, nodes: tuple[int, ...]) -> bytes | frozenset:
+        """The name of the sample set of a test on ``nodes`` (see ``_PATTERN_KEYS_MAX``)."""
         smp = self.samples
-        by_nodes = smp.has_missing and len(smp.patterns) > _PATTERN_KEYS_MAX
+        if smp.has_missing and len(smp.patterns) > _PATTERN_KEYS_MAX:
+            return frozenset(nodes)
+        return smp.valid_key(nodes)
+
+    def _evaluate(self, tests: list[Test], keys: list[tuple]) -> None:
         groups: dict[bytes | frozenset, list[int]] = {}
         for t, (x, y, z) in enumerate(tests):
-            gkey = frozenset((x, y, *z)) if by_nodes else smp.valid_key((x, y) + z)
-            groups.setdefault(gkey, []).append(t)
+            groups.setdefault(self._set_key((x, y) + z), []).append(t)
         work = []
         for gkey, members in groups.items():
             group = [tests[t] for t in members]
@@ -344,6 +356,21 @@ class ParCorr(CITest):
             self.n_full_builds += 1
             self.cells_read += rows.size * k
         return self._pooled_sums
+
+    def residual_fraction(self, x: int, z: Sequence[int]) -> float:
+        z = [c for c in dict.fromkeys(z) if c != x]
+        if not z:
+            return 1.0
+        sset = self._sample_set(self._set_key((x, *z)), [(x, x, tuple(z))])
+        loc = (lambda c: c) if sset.local is None else (lambda c: int(sset.local[c]))
+        if sset.const[loc(x)]:
+            return 0.0
+        zi = [loc(c) for c in z if not sset.const[loc(c)]]
+        if not zi:
+            return 1.0
+        r = sset.corr[loc(x), zi]
+        w = np.linalg.lstsq(sset.corr[np.ix_(zi, zi)], r, rcond=None)[0]
+        return float(np.clip(1.0 - r @ w, 0.0, 1.0))
 
     def _compute(self, sset, tests):
         return self._compute_many([(sset, tests)])[0]

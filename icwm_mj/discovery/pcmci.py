@@ -44,12 +44,14 @@ class MciConditions(NamedTuple):
     """What the MCI condition set of a test X -> Y is built from (tigramite's ``_run_pcalg_test``):
     Y's lagged parents (at most ``max_conds_py``) and X's shifted by the link's lag (at most
     ``max_conds_px``, or ``max_conds_px_lagged`` for a lagged link when set). ``lagged_parents``
-    None (time-series PC) means no MCI conditions."""
+    None (time-series PC) means no MCI conditions. ``px_own_past_when_determined``: see
+    :func:`pcmciplus`."""
 
     lagged_parents: dict[int, list[Node]] | None
     max_conds_py: int = 0
     max_conds_px: int = 0
     max_conds_px_lagged: int | None = None
+    px_own_past_when_determined: float | None = None
 
 
 NO_MCI = MciConditions(None)
@@ -103,6 +105,7 @@ class _Engine:
         # node (var, -lag) -> column lag * N + var of the lagged design
         self._col = {(v, -lag): lag * n_vars + v
                      for lag in range(ci.samples.n_lags) for v in range(n_vars)}
+        self._determined: dict[tuple, bool] = {}
 
     def close(self):
         if self.bar is not None:
@@ -300,9 +303,21 @@ class _Engine:
             conds_x = parents[i][:mci.max_conds_px]
         else:
             conds_x = parents[i][:mci.max_conds_px_lagged]
+        if mci.px_own_past_when_determined is not None and self.determined(i, conds_x, mci):
+            conds_x = [(k, kt) for k, kt in conds_x if k == i]
         z = [node for node in conds_y if node != (i, -abstau)]
         z += [node for node in ((k, -abstau + kt) for k, kt in conds_x) if node not in z]
         return z
+
+    def determined(self, i: int, conds_x: list[Node], mci: MciConditions) -> bool:
+        """Whether X's lagged parents ``conds_x`` determine x_i (1 − R² of x_i(t) on them at
+        most ``mci.px_own_past_when_determined``; cached per parent list)."""
+        key = (i, tuple(conds_x))
+        if key not in self._determined:
+            frac = self.ci.residual_fraction(self._col[(i, 0)], [self._col[n] for n in conds_x]) \
+                if conds_x else 1.0
+            self._determined[key] = frac <= mci.px_own_past_when_determined
+        return self._determined[key]
 
     @staticmethod
     def with_parents(S, parents: list) -> list:
@@ -628,9 +643,10 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
               var_names: Sequence[str] | None = None,
               contemp_collider_rule: str = "majority", conflict_resolution: bool = True,
               reset_lagged_links: bool = False, max_conds_px_lagged: int | None = None,
-              own_past: bool = False, progress: bool = True) -> dict:
-    """PCMCI+ causal discovery, equal to tigramite's ``PCMCI.run_pcmciplus`` (with the default
-    ``own_past=False``).
+              own_past: bool = False, px_own_past_when_determined: float | None = None,
+              progress: bool = True) -> dict:
+    """PCMCI+ causal discovery, equal to tigramite's ``PCMCI.run_pcmciplus`` (with the defaults
+    ``own_past=False``, ``px_own_past_when_determined=None``).
 
     Parameters
     ----------
@@ -656,6 +672,12 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
         condition is tried; conditioning on Y's own past removes the autocorrelation first.
         With only lagged links (tau_min >= 1) any set of lagged conditions is valid, so this
         changes which conditions PC1 tries, not what the MCI step tests.
+    px_own_past_when_determined : our extension, not in tigramite: where X's lagged parents
+        (its MCI conditions beyond Y's) determine X, 1 − R² of X on them at most this value,
+        X's conditions keep only its own past. X is then a function of its conditions, so a
+        test X -> Y conditioned on them sees only noise (two_door's yaw rate, vyaw' = 0.75 vyaw
+        + 0.75 turn, and its effect on the heading); X's own past still removes the
+        autocorrelation that X's parents are conditioned on for. None (default): off.
     progress : show a tqdm bar on stderr when a run takes longer than a second.
 
     Returns
@@ -673,6 +695,9 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
     max_conds_px = _int_or_none(max_conds_px, "max_conds_px")
     max_conds_py = _int_or_none(max_conds_py, "max_conds_py")
     max_conds_px_lagged = _int_or_none(max_conds_px_lagged, "max_conds_px_lagged")
+    if px_own_past_when_determined is not None and not 0.0 <= float(px_own_past_when_determined) < 1.0:
+        raise ValueError(f"px_own_past_when_determined: must lie in [0, 1) or be None, "
+                         f"got {px_own_past_when_determined}")
     samples, names, ci = _prepare(data, tau_max, missing_flag, var_names, ci_test)
     N = samples.n_vars
     eng = _Engine(ci, N, progress)
@@ -698,7 +723,8 @@ def pcmciplus(data: np.ndarray | Sequence[np.ndarray], *, tau_min: int = 0, tau_
                         links_for_pc[j][(i, 0)] = kind
         skel_dim = N if max_conds_dim is None else max_conds_dim
         mci = MciConditions(lagged_parents, max_conds_py=py, max_conds_px=px,
-                            max_conds_px_lagged=max_conds_px_lagged)
+                            max_conds_px_lagged=max_conds_px_lagged,
+                            px_own_past_when_determined=px_own_past_when_determined)
         graph = eng.graph_from_links(links_for_pc, tau_max)
         graph, sepsets, skel_p, skel_val = eng.skeleton(
             graph, mci=mci, contemp_mode=True, pc_alpha=pc_alpha, tau_min=tau_min, tau_max=tau_max,

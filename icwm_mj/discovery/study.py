@@ -88,7 +88,8 @@ def _run(algorithm: str, episodes: list[np.ndarray], names: list[str], s: Discov
         return pcmciplus(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,
                          alpha_level=s.alpha_level, ci_test=s.ci_test, max_conds_dim=s.max_conds_dim,
                          max_conds_py=s.max_conds_py, max_conds_px=s.max_conds_px,
-                         missing_flag=s.missing_flag, own_past=s.own_past, var_names=names,
+                         missing_flag=s.missing_flag, own_past=s.own_past,
+                         px_own_past_when_determined=s.px_own_past_when_determined, var_names=names,
                          progress=False)
     if algorithm == "pc":
         res = lagged_pc(episodes, tau_min=s.tau_min, tau_max=s.tau_max, pc_alpha=s.pc_alpha,

@@ -75,16 +75,23 @@ def _spec_dict(**kw: Any) -> dict[str, Any]:
     return CollectSpec(**kw).to_dict()     # ζ fields only when not uniform: the keys of uniform data stay
 
 
-def discovery_view_key(env: str, overrides: dict[str, Any]) -> dict[str, Any]:
-    """``{"view": "physical"}`` where the env's discovery runs on the physical view (thrust columns:
-    an agent with a heading and a ``forward`` action, under the profile's settings), else ``{}``:
-    the discovery cells of the other envs keep their keys, two_door's change with its masks."""
+def discovery_key(env: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """What a discovery cell's key holds beyond the profile's overrides: the env defaults that
+    changed its masks since its first keys, so a cell made before is not reused after.
+    ``{"view": "physical"}`` where the env's discovery runs on the physical view (thrust columns:
+    an agent with a heading and a ``forward`` action, under the profile's settings), and
+    ``{"px_own_past_when_determined": ε}`` where PCMCI+ keeps only X's own past when its parents
+    determine it (two_door); ``{}`` for the other envs, whose keys stay as they were."""
     from icwm_mj.settings import settings_for
     from icwm_mj.sweep.stages import discovery_settings
 
+    s = discovery_settings(env, overrides)
     cls = settings_for(env).sim_class()
     headed = bool(cls.physics().heading) and "forward" in cls.action_labels
-    return {"view": "physical"} if headed and discovery_settings(env, overrides).thrust else {}
+    key: dict[str, Any] = {"view": "physical"} if headed and s.thrust else {}
+    if s.px_own_past_when_determined is not None:
+        key["px_own_past_when_determined"] = s.px_own_past_when_determined
+    return key
 
 
 def model_kinds_at(profile: SweepProfile, sigma: float) -> list[str]:
@@ -161,7 +168,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
                         plan.add(Cell("baseline", bcfg, {"train": data, **evals},
                                       label=f"baselines {env}/{obs}/{regime.name}/r{rep}/σ={sigma}", tags=tags))
                         masks = {}
-                        view_key = discovery_view_key(env, p.discovery)
+                        view_key = discovery_key(env, p.discovery)
                         n_disc = min(n, p.discovery_max_transitions) if p.discovery_max_transitions else n
                         for alg in p.algorithms:
                             masks[alg] = plan.add(Cell(

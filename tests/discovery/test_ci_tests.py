@@ -158,3 +158,29 @@ def test_deterministic_relation_counts_as_independent():
     assert (val, pval) == (0.0, 1.0)
     val, pval = ours.run(0, 2, [n + 0])             # not deterministic without vel(t)
     assert 0.0 < pval < 1.0 and val != 0.0
+
+
+@pytest.mark.parametrize("missing", [False, True])
+def test_residual_fraction_is_one_minus_r_squared(missing):
+    """1 − R² of a node on others, as an OLS fit on the samples all of them have: x0 = 2 x1 − x2
+    plus noise of variance 0.01 against Var(x0) = 5.01 gives 0.002; an independent x3 gives ~1."""
+    rng = np.random.default_rng(0)
+    x1, x2, x3 = rng.standard_normal((3, 4000))
+    x0 = 2 * x1 - x2 + 0.1 * rng.standard_normal(4000)
+    data = np.column_stack([x0, x1, x2, x3])
+    if missing:
+        data[rng.uniform(size=data.shape) < 0.05] = -99.0
+    smp = _samples(data, 0, -99.0 if missing else None)
+    keep = ~(data[:, :3] == -99.0).any(axis=1)
+    a, y = np.column_stack([np.ones(keep.sum()), data[keep, 1:3]]), data[keep, 0]
+    resid = y - a @ np.linalg.lstsq(a, y, rcond=None)[0]
+    ols = resid.var() / y.var()
+    for cls in (ParCorr, RobustParCorr):
+        frac = cls(smp).residual_fraction(0, [1, 2])
+        assert frac < 0.01
+        if cls is ParCorr:
+            assert frac == pytest.approx(ols, rel=1e-9)
+        assert cls(smp).residual_fraction(3, [1, 2]) > 0.99
+        assert cls(smp).residual_fraction(0, []) == 1.0
+    with pytest.raises(NotImplementedError, match="gsquared: no residual_fraction"):
+        GSquared(_samples(np.round(data), 0)).residual_fraction(0, [1])

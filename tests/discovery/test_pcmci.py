@@ -308,6 +308,32 @@ def test_lagged_parents_are_tigramites_pc1_parents_strongest_first(seed):
     assert all(tau < 0 for parents in res["lagged_parents"].values() for _, tau in parents)
 
 
+def test_own_past_when_determined_finds_a_rate_that_its_parents_fix():
+    """w is a yaw rate, exact in its parents (w_t = 0.75 w_{t-1} + 0.75 u_{t-1}, observed with 1%
+    noise), and the heading h integrates it. With X's parents among the MCI conditions, w_{t-1} is
+    a function of them and w -> h shows only through the noise (two_door's missed vyaw -> yaw);
+    keeping only X's own past there finds it, and leaves the links both find where they were."""
+    rng = np.random.default_rng(0)
+    episodes = []
+    for _ in range(20):
+        u, w, h = rng.uniform(-1, 1, 500), np.zeros(500), np.zeros(500)
+        for t in range(1, 500):
+            w[t] = 0.75 * w[t - 1] + 0.75 * u[t - 1]
+            h[t] = h[t - 1] + 0.05 * w[t - 1] + 0.05 * rng.standard_normal()
+        episodes.append(np.column_stack([h, w + 0.01 * w.std() * rng.standard_normal(500), u]))
+    kw = dict(tau_min=1, tau_max=1, pc_alpha=0.1, ci_test="parcorr", max_conds_py=3, max_conds_px=None,
+              max_conds_dim=3, var_names=["h", "w", "u"], progress=False)
+    plain, rule = pcmciplus(episodes, **kw), pcmciplus(episodes, px_own_past_when_determined=1e-3, **kw)
+    assert plain["graph"][1, 0, 1] == "" and plain["p_matrix"][1, 0, 1] > 0.5
+    assert rule["graph"][1, 0, 1] == "-->" and rule["p_matrix"][1, 0, 1] < 1e-100
+    assert abs(plain["val_matrix"][1, 0, 1]) < 0.01 < 0.3 < rule["val_matrix"][1, 0, 1]
+    for i, j in [(0, 0), (2, 1)]:      # h -> h and u -> w: X not determined, same test
+        assert rule["graph"][i, j, 1] == plain["graph"][i, j, 1] == "-->"
+        assert rule["p_matrix"][i, j, 1] == plain["p_matrix"][i, j, 1]
+    with pytest.raises(ValueError, match="px_own_past_when_determined"):
+        pcmciplus(episodes, px_own_past_when_determined=1.0, **kw)
+
+
 def test_own_past_finds_a_small_input_into_an_integrator():
     """x integrates v and takes a small direct push from u (as a position does within a physics
     step): u_{t-1} -> x_t is plain in the partial correlation given x_{t-1}, invisible in the

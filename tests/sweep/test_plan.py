@@ -59,11 +59,15 @@ def test_truth_cell_samples_with_its_pinned_expert(tmp_path, monkeypatch):
 
 
 def test_physical_view_keys_only_two_door_discovery_cells_apart(tiny_profile_file):
-    from icwm_mj.sweep.plan import discovery_view_key
+    from icwm_mj.sweep.plan import discovery_key
 
-    assert discovery_view_key("two_door", {}) == {"view": "physical"}       # fx, fy change its masks
-    assert discovery_view_key("two_door", {"thrust": False}) == {}          # the raw view: the old key
-    assert discovery_view_key("give_way", {}) == discovery_view_key("navigation", {}) == {}   # no heading
+    assert discovery_key("two_door", {}) == {"view": "physical"}       # fx, fy change its masks
+    assert discovery_key("two_door", {"thrust": False}) == {}          # the raw view: the old key
+    # the own-past rule, on by a profile here, is in the key however it is turned on (an env
+    # default that turned it on would not be among the profile's overrides)
+    assert discovery_key("two_door", {"px_own_past_when_determined": 1e-3}) == \
+        {"view": "physical", "px_own_past_when_determined": 1e-3}
+    assert discovery_key("give_way", {}) == discovery_key("navigation", {}) == {}   # no heading, rule off
     assert all("view" not in c.config for c in _plan(tiny_profile_file).select("discovery"))
 
 
