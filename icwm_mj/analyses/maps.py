@@ -39,20 +39,25 @@ def map_cell(ctx, model, probes, flag: bool):
     s = analysis_settings(ctx)
     config = {"flag": bool(flag), "n_permutations": s["n_permutations"], "q": s["q"],
               "val_fraction": model.config["val_fraction"], "version": VERSION}
+    if model.tags.get("obs") == "partial":   # hidden values: errors over observed entries only
+        config["errors"] = "observed entries"
     inputs = {"model": model.key, "probes": probes.key, "train": model.inputs["train"]}
 
     def work(folder: Path, config: dict, ins: dict) -> list:
         import torch
 
         from icwm_mj.collect import load_dataset
+        from icwm_mj.envs.schema import MISSING
         from icwm_mj.evaluation.baselines import Ridge, persistence
+        from icwm_mj.evaluation.metrics import observed_std
         from icwm_mj.scenes.layout import Layout
         from icwm_mj.sweep import stages
 
         torch.set_num_threads(1)
         net = stages.load_cell_model(ins["model"])
         fit, _ = stages.split_train_val(stages.load_cell_dataset(ins["train"]).transitions(), config["val_fraction"])
-        sigma = fit.next_states.std(axis=0)
+        missing = MISSING if config.get("errors") == "observed entries" else None
+        sigma = observed_std(fit.next_states, missing)
         ridge = Ridge().fit(fit)
         maps: dict[str, list[ed.ErrorMap]] = {}
         for k, path in enumerate(sorted(Path(ins["probes"]).glob("probe-pin*.arrow"))):
@@ -65,7 +70,8 @@ def map_cell(ctx, model, probes, flag: bool):
             for who, pred in preds.items():
                 maps.setdefault(who, []).append(ed.error_map(pred, tr.next_states, sigma, ds.schema, grid, lay,
                                                              flag=config["flag"] and who == "model", q=config["q"],
-                                                             n_permutations=config["n_permutations"], seed=k))
+                                                             n_permutations=config["n_permutations"], seed=k,
+                                                             missing=missing, states=tr.states))
         ed.save_maps(folder / ed.MAPS_FILE, sigma, maps)
         return []
 

@@ -64,12 +64,15 @@ def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):
     inputs = {"train": model.inputs["train"], "mask": model.inputs["mask"], "truth": truth.key, **evals}
     if reuse:
         inputs["model"] = model.key
+    if model.tags.get("obs") == "partial":   # hidden values: errors over observed entries only
+        config["errors"] = "observed entries"
     tags = {**model.tags, "arm": arm, "gate": gate}
     base = row_base(model)
 
     def work(folder: Path, config: dict, ins: dict) -> list:
         import torch
 
+        from icwm_mj.envs.schema import MISSING
         from icwm_mj.evaluation.baselines import Ridge, persistence
         from icwm_mj.evaluation.metrics import delta_variance
         from icwm_mj.models import ModelConfig, TrainConfig, make_model
@@ -103,12 +106,16 @@ def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):
                 continue
             test = stages.load_cell_dataset(path).transitions()
             members = net.predict_members(test.states, test.actions, net.history_for(test))
-            pers = delta_variance(persistence(test.states), test.next_states)
-            lin = delta_variance(ridge.predict_dataset(test), test.next_states)
+            hide = {"missing": MISSING, "states": test.states} if config.get("errors") else {}
+
+            def dv(pred, hide=hide, test=test):
+                return delta_variance(pred, test.next_states, **hide)
+
+            pers, lin = dv(persistence(test.states)), dv(ridge.predict_dataset(test))
             for k in range(members.shape[0]):
                 rows.append({**base, "mask": config["arm"], "gate": config["gate"], "arch": config["kind"],
                              "eval_set": name, "member": k, "seed": seed0 + k, "metric": "ablation_rel_error",
-                             "value": delta_variance(members[k], test.next_states), "persistence": pers, "linear": lin,
+                             "value": dv(members[k]), "persistence": pers, "linear": lin,
                              "n": int(test.n), "open_share": abl.open_share(gate_vec)})
         return rows
 

@@ -34,6 +34,7 @@ from icwm_mj.evaluation.metrics import (
     benjamini_hochberg,
     mmd_permutation_test,
     normalized_error,
+    observed,
     zone_ratio_test,
 )
 from icwm_mj.scenes.layout import Layout
@@ -98,7 +99,8 @@ def agent_dims(schema: Any, agent: int, tags: Sequence[str] = ("position",)) -> 
 
 
 def cell_errors(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dims: Sequence[int],
-                cell_of_row: np.ndarray, n_cells: int) -> tuple[np.ndarray, np.ndarray]:
+                cell_of_row: np.ndarray, n_cells: int, missing: float | None = None,
+                states: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-transition err ``(n,)`` of Eq. (err-dyn) on ``dims`` and its per-cell mean ``(n_cells,)``.
 
     Args:
@@ -106,13 +108,16 @@ def cell_errors(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dims: S
         sigma: ``(d,)`` marginal std per dimension (the training targets').
         dims: the dimensions averaged over.
         cell_of_row: ``(n,)`` cell of every row, values in ``[0, n_cells)``.
+        missing, states: hidden entries left out (:func:`normalized_error`); a row with none of
+            ``dims`` observed counts in no cell.
     """
-    err = normalized_error(pred, target, sigma, dims)
+    err = normalized_error(pred, target, sigma, dims, missing=missing, states=states)
     cells = np.asarray(cell_of_row, dtype=np.int64)
     if cells.shape != err.shape or (cells.size and (cells.min() < 0 or cells.max() >= n_cells)):
         raise MetricInputError(f"cell_of_row: expected ({len(err)},) indices in [0, {n_cells})")
-    counts = np.bincount(cells, minlength=n_cells)
-    sums = np.bincount(cells, weights=err, minlength=n_cells)
+    seen = np.isfinite(err)
+    counts = np.bincount(cells[seen], minlength=n_cells)
+    sums = np.bincount(cells[seen], weights=err[seen], minlength=n_cells)
     with np.errstate(invalid="ignore", divide="ignore"):
         return err, np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
@@ -178,9 +183,11 @@ def zone_statistics(cell_err: np.ndarray, zone: np.ndarray, seed: int = 0) -> Zo
 
 def flag_cells(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dims: Sequence[int],
                cell_of_row: np.ndarray, n_cells: int, q: float = 0.05, n_permutations: int = 500,
-               seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+               seed: int = 0, missing: float | None = None,
+               states: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell MMD permutation test of predicted vs true s_{t+1} on ``dims`` (each divided by
-    ``sigma``), BH-FDR at level ``q`` over the cells.
+    ``sigma``), BH-FDR at level ``q`` over the cells. With ``missing``, only the rows with every
+    one of ``dims`` observed (:func:`observed`) are compared.
 
     Returns (p-values ``(n_cells,)``, flagged ``(n_cells,)`` bool); cells with fewer than two
     transitions get p = 1.
@@ -191,6 +198,8 @@ def flag_cells(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dims: Se
     scale = np.asarray(sigma, dtype=np.float64)[idx] + 1e-6
     zp, zt = p[:, idx] / scale, t[:, idx] / scale
     cells = np.asarray(cell_of_row, dtype=np.int64)
+    if missing is not None:   # rows with a hidden entry go to no cell (index n_cells)
+        cells = np.where(observed(p, t, missing, states)[:, idx].all(axis=1), cells, n_cells)
     order = np.argsort(cells, kind="stable")
     bounds = np.searchsorted(cells[order], np.arange(n_cells + 1))
     pvals = np.ones(n_cells)
@@ -240,18 +249,20 @@ class ErrorMap:
 
 def error_map(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, schema: Any, grid: ProbeGrid,
               layout: Layout, *, flag: bool = True, q: float = 0.05, n_permutations: int = 500,
-              seed: int = 0) -> ErrorMap:
-    """The :class:`ErrorMap` of predictions ``pred (n, d)`` on a probe with true s_{t+1} ``target``."""
+              seed: int = 0, missing: float | None = None, states: np.ndarray | None = None) -> ErrorMap:
+    """The :class:`ErrorMap` of predictions ``pred (n, d)`` on a probe with true s_{t+1} ``target``
+    (with ``missing`` and the probe's ``states``: over the observed entries only)."""
     cell_of = grid.cell_of_rows(len(target))
     dyn = dynamic_dims(schema)
-    _, err = cell_errors(pred, target, sigma, dyn, cell_of, grid.n_cells)
-    _, err_pos = cell_errors(pred, target, sigma, agent_dims(schema, grid.sweep), cell_of, grid.n_cells)
+    hide = {"missing": missing, "states": states}
+    _, err = cell_errors(pred, target, sigma, dyn, cell_of, grid.n_cells, **hide)
+    _, err_pos = cell_errors(pred, target, sigma, agent_dims(schema, grid.sweep), cell_of, grid.n_cells, **hide)
     vel = sorted(schema.indices(tag="velocity"))
-    _, err_vel = cell_errors(pred, target, sigma, vel, cell_of, grid.n_cells) if vel else (None, err * np.nan)
+    _, err_vel = cell_errors(pred, target, sigma, vel, cell_of, grid.n_cells, **hide) if vel else (None, err * np.nan)
     zone = interaction_zone(layout, grid.centres, grid.pin_position)
     pv = fl = None
     if flag:
-        pv, fl = flag_cells(pred, target, sigma, dyn, cell_of, grid.n_cells, q, n_permutations, seed)
+        pv, fl = flag_cells(pred, target, sigma, dyn, cell_of, grid.n_cells, q, n_permutations, seed, **hide)
     return ErrorMap(grid, err, err_pos, err_vel, zone, pv, fl)
 
 

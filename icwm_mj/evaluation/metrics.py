@@ -91,12 +91,24 @@ def target_variance(target: np.ndarray, missing: float | None = None) -> float:
     return total
 
 
-def delta_variance(pred: np.ndarray, target: np.ndarray, missing: float | None = None) -> float:
-    """Δ_variance = MSE / σ²_D (equivalently 1 - R²); scale-free, 1 = the mean predictor."""
+def delta_variance(pred: np.ndarray, target: np.ndarray, missing: float | None = None,
+                   states: np.ndarray | None = None) -> float:
+    """Δ_variance = MSE / σ²_D (equivalently 1 - R²); scale-free, 1 = the mean predictor. With
+    ``missing`` (and ``states``), over the observed entries as :func:`mse` counts them."""
     var = target_variance(target, missing)
     if var <= 0.0:
         raise MetricInputError("target: has zero variance, Δ_variance is undefined")
-    return mse(pred, target, missing) / var
+    return mse(pred, target, missing, states) / var
+
+
+def observed_std(x: np.ndarray, missing: float | None = None) -> np.ndarray:
+    """``(d,)`` std of each column of ``x (n, d)`` over its rows that are not ``missing`` (0 for a
+    column never observed)."""
+    a = np.asarray(x, dtype=np.float64)
+    if missing is None:
+        return a.std(axis=0)
+    return np.array([a[a[:, d] != missing, d].std() if (a[:, d] != missing).any() else 0.0
+                     for d in range(a.shape[1])])
 
 
 def nearest_training_distance(train: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -134,13 +146,17 @@ def policy_invariance_gap(mse_ood: float, mse_expert: float) -> float:
 
 
 def normalized_error(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray,
-                     dims: Sequence[int] | None = None, eps: float = 1e-6) -> np.ndarray:
+                     dims: Sequence[int] | None = None, eps: float = 1e-6, missing: float | None = None,
+                     states: np.ndarray | None = None) -> np.ndarray:
     """Per-transition err = (1/|D|) Σ_{d∈D} ((ŝ_d - s_d) / (σ_d + ε))², shape ``(n,)``.
 
     Args:
         pred, target: ``(n, d)``.
         sigma: ``(d,)`` marginal std of each dimension (e.g. of the training targets).
         dims: the dimension indices D (e.g. ``schema.indices(tag="position")``); None = all.
+        missing, states: with ``missing`` (the MISSING sentinel), the mean runs over the dims of D
+            observed in the row (:func:`observed`, with the current ``states`` when given); NaN for
+            a row with none observed.
     """
     p, t = _pair(pred, target)
     sigma = np.asarray(sigma, dtype=np.float64)
@@ -150,7 +166,12 @@ def normalized_error(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray,
     if idx.size == 0 or idx.min() < 0 or idx.max() >= t.shape[1]:
         raise MetricInputError(f"dims: need indices in [0, {t.shape[1]}), got {list(idx)}")
     z = (p[:, idx] - t[:, idx]) / (sigma[idx] + eps)
-    return (z ** 2).mean(axis=1)
+    if missing is None:
+        return (z ** 2).mean(axis=1)
+    ok = observed(p, t, missing, states)[:, idx]
+    cnt = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, np.where(ok, z ** 2, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
 
 
 def err_dyn(pred: np.ndarray, target: np.ndarray, sigma: np.ndarray, dynamic_dims: Sequence[int]) -> float:

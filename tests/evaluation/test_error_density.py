@@ -130,3 +130,20 @@ def test_each_env_defines_its_zone_on_its_sim_and_two_door_marks_the_closed_door
     far = np.array([[lay.bounds.lo[0] + 0.05, lay.bounds.lo[1] + 0.05]])
     z = interaction_zone(lay, np.vstack([[d.center for d in closed], far]))
     assert z[:-1].all() and not z[-1]
+
+
+def test_cells_average_the_observed_entries_and_skip_hidden_rows():
+    """Cell 0 holds rows 0-1, cell 1 rows 2-3. Row 1 hides dim 1 in the target, row 3 hides both:
+    cell 0 averages 1.0 (row 0: dims 0, 2 → (1 + 1) / 2) and 4.0 (row 1: dim 0 only), cell 1 only
+    row 2's 9.0, where counting the -99 would make every mean ~ 5e3. The MMD flags compare only rows
+    with every dim observed."""
+    m = -99.0
+    target = np.array([[0.0, 0.0], [0.0, m], [0.0, 0.0], [m, m]])
+    pred = np.array([[1.0, 1.0], [2.0, 0.0], [3.0, 3.0], [0.0, 0.0]])
+    cells = np.array([0, 0, 1, 1])
+    err, per_cell = cell_errors(pred, target, np.ones(2), [0, 1], cells, 2, missing=m)
+    assert err[:3] == pytest.approx([1.0, 4.0, 9.0], rel=1e-5) and np.isnan(err[3])
+    assert per_cell == pytest.approx([2.5, 9.0], rel=1e-5)
+    assert cell_errors(pred, target, np.ones(2), [0, 1], cells, 2)[1][1] > 1e3   # -99 counted
+    pv, flagged = flag_cells(pred, target, np.ones(2), [0, 1], cells, 2, missing=m, n_permutations=20)
+    assert pv.tolist() == [1.0, 1.0] and not flagged.any()   # one complete row per cell: no test

@@ -268,3 +268,23 @@ def test_nearest_training_distance_is_the_exact_nearest_neighbour() -> None:
     assert nearest_training_distance(train, points[:0]).shape == (0,)
     with pytest.raises(Exception, match="train/points"):
         nearest_training_distance(train, points[:, :3])
+
+
+def test_hidden_entries_leave_the_normalized_error_and_delta_variance():
+    """Row 0 is seen everywhere; in row 1 the target hides dim 1 (-99), in row 2 the current state
+    hides dim 0 (the variable enters view), in row 3 everything is hidden. A -99 counted as a value
+    would give errors near 1e4; over the observed entries they are the plain squared errors."""
+    from icwm_mj.evaluation.metrics import delta_variance, normalized_error, observed_std
+
+    m = -99.0
+    target = np.array([[1.0, 2.0], [1.0, m], [3.0, 2.0], [m, m]])
+    pred = np.array([[2.0, 2.0], [1.0, 5.0], [0.0, 4.0], [1.0, 1.0]])
+    states = np.array([[0.0, 0.0], [0.0, 0.0], [m, 0.0], [m, m]])
+    err = normalized_error(pred, target, np.ones(2), eps=0.0, missing=m, states=states)
+    assert err[:3].tolist() == [0.5, 0.0, 4.0] and np.isnan(err[3])
+    assert normalized_error(pred, target, np.ones(2), eps=0.0)[1] == pytest.approx(104.0 ** 2 / 2)
+    # dim 0 over rows 0 and 1 (row 2's state hides it): (1 + 0) / 2; dim 1 over rows 0 and 2: (0 + 4) / 2
+    var = np.var([1.0, 1.0, 3.0]) + np.var([2.0, 2.0])
+    assert delta_variance(pred, target, m, states) == pytest.approx((0.5 + 2.0) / var)
+    assert observed_std(target, m).tolist() == pytest.approx([np.std([1.0, 1.0, 3.0]), 0.0])
+    assert observed_std(target).tolist() == pytest.approx(target.std(axis=0).tolist())
