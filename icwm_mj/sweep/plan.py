@@ -81,7 +81,8 @@ def discovery_key(env: str, overrides: dict[str, Any]) -> dict[str, Any]:
     ``{"view": "physical"}`` where the env's discovery runs on the physical view (thrust columns:
     an agent with a heading and a ``forward`` action, under the profile's settings), and
     ``{"px_own_past_when_determined": ε}`` where PCMCI+ keeps only X's own past when its parents
-    determine it (two_door); ``{}`` for the other envs, whose keys stay as they were."""
+    determine it (off in every env unless a profile turns it on); ``{}`` otherwise, so the keys
+    of every other cell stay as they were."""
     from icwm_mj.settings import settings_for
     from icwm_mj.sweep.stages import discovery_settings
 
