@@ -80,6 +80,20 @@ def analysis_settings(ctx) -> dict[str, Any]:
             "n_ood": 8 if smoke else 24, "cloud_epochs": 3 if smoke else 15, "cloud_max_fit": 2000 if smoke else 4000}
 
 
+def hidden_entries(model) -> dict[str, str]:
+    """The config entry of an analysis cell on a model trained with hidden values (partial
+    observation): its errors run over the observed entries only, and its key differs from the
+    cells computed before they did; ``{}`` for full observation (keys unchanged)."""
+    return {"errors": "observed entries"} if model.tags.get("obs") == "partial" else {}
+
+
+def missing_of(config: dict) -> float | None:
+    """The MISSING sentinel for an analysis cell marked by :func:`hidden_entries`, else None."""
+    from icwm_mj.envs.schema import MISSING
+
+    return MISSING if config.get("errors") == "observed entries" else None
+
+
 def analysis_cell(name: str, config: dict, inputs: dict):
     from icwm_mj.sweep.cells import Cell
 

@@ -9,7 +9,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from icwm_mj.analyses.common import VERSION, analysis_cell, analysis_settings, run_cached, shifted_layout
+from icwm_mj.analyses.common import (
+    VERSION,
+    analysis_cell,
+    analysis_settings,
+    hidden_entries,
+    missing_of,
+    run_cached,
+    shifted_layout,
+)
 from icwm_mj.evaluation import error_density as ed
 from icwm_mj.evaluation.error_density import load_maps
 
@@ -38,16 +46,13 @@ def map_cell(ctx, model, probes, flag: bool):
     probes (an analysis cell), cached; returns the Cell (its folder holds ``maps.npz``)."""
     s = analysis_settings(ctx)
     config = {"flag": bool(flag), "n_permutations": s["n_permutations"], "q": s["q"],
-              "val_fraction": model.config["val_fraction"], "version": VERSION}
-    if model.tags.get("obs") == "partial":   # hidden values: errors over observed entries only
-        config["errors"] = "observed entries"
+              "val_fraction": model.config["val_fraction"], "version": VERSION, **hidden_entries(model)}
     inputs = {"model": model.key, "probes": probes.key, "train": model.inputs["train"]}
 
     def work(folder: Path, config: dict, ins: dict) -> list:
         import torch
 
         from icwm_mj.collect import load_dataset
-        from icwm_mj.envs.schema import MISSING
         from icwm_mj.evaluation.baselines import Ridge, persistence
         from icwm_mj.evaluation.metrics import observed_std
         from icwm_mj.scenes.layout import Layout
@@ -56,7 +61,7 @@ def map_cell(ctx, model, probes, flag: bool):
         torch.set_num_threads(1)
         net = stages.load_cell_model(ins["model"])
         fit, _ = stages.split_train_val(stages.load_cell_dataset(ins["train"]).transitions(), config["val_fraction"])
-        missing = MISSING if config.get("errors") == "observed entries" else None
+        missing = missing_of(config)
         sigma = observed_std(fit.next_states, missing)
         ridge = Ridge().fit(fit)
         maps: dict[str, list[ed.ErrorMap]] = {}

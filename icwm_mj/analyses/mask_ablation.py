@@ -15,8 +15,10 @@ from icwm_mj.analyses.common import (
     as_float,
     eval_inputs,
     figure_lines,
+    hidden_entries,
     in_range,
     md_table,
+    missing_of,
     model_cells,
     row_base,
     run_cached,
@@ -64,15 +66,13 @@ def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):
     inputs = {"train": model.inputs["train"], "mask": model.inputs["mask"], "truth": truth.key, **evals}
     if reuse:
         inputs["model"] = model.key
-    if model.tags.get("obs") == "partial":   # hidden values: errors over observed entries only
-        config["errors"] = "observed entries"
+    config.update(hidden_entries(model))
     tags = {**model.tags, "arm": arm, "gate": gate}
     base = row_base(model)
 
     def work(folder: Path, config: dict, ins: dict) -> list:
         import torch
 
-        from icwm_mj.envs.schema import MISSING
         from icwm_mj.evaluation.baselines import Ridge, persistence
         from icwm_mj.evaluation.metrics import delta_variance
         from icwm_mj.models import ModelConfig, TrainConfig, make_model
@@ -100,22 +100,20 @@ def ablation_cell(ctx, model, arm: str, gate: str, seed: int = 0):
         ridge = Ridge().fit(fit)
         gate_vec = np.asarray(mask, float) if np.ndim(mask) == 1 else np.asarray(mask, float).max(axis=1)
         rows = []
+        missing = missing_of(config)     # with hidden values: over the observed entries
         seed0 = net.train_config.seed
         for name, path in ins.items():
             if name in ("train", "mask", "truth", "model"):
                 continue
             test = stages.load_cell_dataset(path).transitions()
             members = net.predict_members(test.states, test.actions, net.history_for(test))
-            hide = {"missing": MISSING, "states": test.states} if config.get("errors") else {}
-
-            def dv(pred, hide=hide, test=test):
-                return delta_variance(pred, test.next_states, **hide)
-
-            pers, lin = dv(persistence(test.states)), dv(ridge.predict_dataset(test))
+            pers = delta_variance(persistence(test.states), test.next_states, missing, test.states)
+            lin = delta_variance(ridge.predict_dataset(test), test.next_states, missing, test.states)
             for k in range(members.shape[0]):
                 rows.append({**base, "mask": config["arm"], "gate": config["gate"], "arch": config["kind"],
                              "eval_set": name, "member": k, "seed": seed0 + k, "metric": "ablation_rel_error",
-                             "value": dv(members[k]), "persistence": pers, "linear": lin,
+                             "value": delta_variance(members[k], test.next_states, missing, test.states),
+                             "persistence": pers, "linear": lin,
                              "n": int(test.n), "open_share": abl.open_share(gate_vec)})
         return rows
 
