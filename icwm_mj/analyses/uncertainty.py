@@ -17,6 +17,7 @@ from icwm_mj.analyses.common import (
     base_layout,
     eval_inputs,
     figure_lines,
+    hidden_entries,
     in_range,
     md_table,
     model_cells,
@@ -31,35 +32,47 @@ from icwm_mj.evaluation import uncertainty as un
 from icwm_mj.sweep.report import fmt
 
 
+def complete_prefix(data, n: int):
+    """The shortest prefix of ``data`` (Transitions) that holds ``n`` complete rows (or all of it):
+    contiguous, so a recurrent model keeps its history; the first ``n`` rows when none is hidden."""
+    from icwm_mj.models.targets import complete_rows
+
+    ends = np.flatnonzero(complete_rows(data))
+    end = data.n if ends.size <= n else int(ends[n - 1]) + 1
+    return data.subset(np.arange(end))
+
+
 def uncertainty_cell(ctx, model):
     s = analysis_settings(ctx)
     evals = eval_inputs(ctx, model.tags["obs"], model.tags["agents"])
     ood = "adversarial" if "adversarial" in evals else sorted(evals)[0]
     config = {"n_id": s["n_id"], "n_ood": s["n_ood"], "n_draws": s["n_draws"], "epochs": s["cloud_epochs"],
               "max_fit": s["cloud_max_fit"], "val_fraction": model.config["val_fraction"], "ood_set": ood,
-              "version": VERSION}
+              "version": VERSION, **hidden_entries(model)}
     inputs = {"model": model.key, "train": model.inputs["train"], "ood": evals[ood]}
     base = row_base(model)
 
     def work(folder: Path, config: dict, ins: dict) -> list:
         import torch
 
-        from icwm_mj.models import SpineCloud, TrainConfig, summarize_uncertainty
+        from icwm_mj.models import SpineCloud, TrainConfig, summarize_uncertainty, width_unit
+        from icwm_mj.models.targets import complete_rows
         from icwm_mj.sweep import stages
 
         torch.set_num_threads(1)
         net = stages.load_cell_model(ins["model"])
         fit, val = stages.split_train_val(stages.load_cell_dataset(ins["train"]).transitions(), config["val_fraction"])
-        fit_c = fit.subset(np.arange(min(fit.n, config["max_fit"])))
-        id_set = val.subset(np.arange(min(val.n, config["n_id"])))
-        ood_all = stages.load_cell_dataset(ins["ood"]).transitions()
-        ood_set = ood_all.subset(np.arange(min(ood_all.n, config["n_ood"])))
+        # with an agent hidden at times, the fit and summaries run over complete rows (SpineCloud)
+        fit_c = complete_prefix(fit, config["max_fit"])
+        id_set = complete_prefix(val, config["n_id"])
+        ood_set = complete_prefix(stages.load_cell_dataset(ins["ood"]).transitions(), config["n_ood"])
         if net.kind == "cvae":
-            source = net
+            source, unit = net, width_unit(fit_c)
         else:
             source = SpineCloud(net, train=TrainConfig(epochs=config["epochs"], patience=5, seed=0, progress=False,
                                                        n_threads=1, device="cpu")).fit(fit_c, val)
-        summ = summarize_uncertainty(source, id_set, ood_set, n_draws=config["n_draws"])
+            unit = None
+        summ = summarize_uncertainty(source, id_set, ood_set, n_draws=config["n_draws"], unit=unit)
         # draws of the first ID and OOD transition, for the scene figure
         scene = {}
         for tag, data in (("id", id_set), ("ood", ood_set)):
@@ -74,7 +87,7 @@ def uncertainty_cell(ctx, model):
         atomic_write_bytes(folder / "scene.npz", buf.getvalue())
         return [{**base, "metric": "uncertainty_inflation", "dim": d["dim"], "width_id": d["width_id"],
                  "width_ood": d["width_ood"],
-                 "value": d["inflation"], "n": int(id_set.n)} for d in summ.rows()]
+                 "value": d["inflation"], "n": int(complete_rows(id_set).sum())} for d in summ.rows()]
 
     rows, folder = run_cached(ctx, "uncertainty", config, inputs, work, label=f"cloud {model.label}",
                               tags=dict(model.tags))

@@ -13,7 +13,14 @@ from icwm_mj.models.base import ModelConfig, WorldModel, capacity_matched_width,
 from icwm_mj.models.cvae import CVAE
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
-from icwm_mj.models.flow import FlowConfig, SpineCloud, UncertaintySummary, cloud_widths, summarize_uncertainty
+from icwm_mj.models.flow import (
+    FlowConfig,
+    SpineCloud,
+    UncertaintySummary,
+    cloud_widths,
+    summarize_uncertainty,
+    width_unit,
+)
 from icwm_mj.models.gates import GATE_KINDS, prepare_mask
 from icwm_mj.models.mlp import AWM, BCWM, FOCUS, ICWM
 from icwm_mj.models.recurrent import RICWM
@@ -36,5 +43,5 @@ __all__ = [
     "AWM", "BCWM", "CVAE", "DerivedOutputs", "FOCUS", "GATE_KINDS", "ICWM", "MODEL_KINDS", "RICWM", "CheckpointError",
     "ConfigError", "DatasetError", "FlowConfig", "MaskError", "ModelConfig", "NotFittedError", "SpineCloud",
     "TrainConfig", "TrainRecord", "Transitions", "UncertaintySummary", "WorldModel", "capacity_matched_width",
-    "cloud_widths", "load_model", "mlp_params", "make_model", "prepare_mask", "summarize_uncertainty",
+    "cloud_widths", "load_model", "mlp_params", "make_model", "prepare_mask", "summarize_uncertainty", "width_unit",
 ]

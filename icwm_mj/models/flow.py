@@ -2,7 +2,10 @@
 
 The cloud is a zuko neural spline flow fitted by maximum likelihood on the spine's residuals
 ``r = (s_{t+1} - spine(x_t)) / σ_y`` (σ_y: the spine's training target std, so residuals are in
-normalized units), conditioned on the spine's standardized x_t = (s_t, a_t). Sampling spine + cloud
+normalized units), conditioned on the spine's standardized x_t = (s_t, a_t). On data with an
+agent hidden at times (partial observation), the cloud is fitted and summarized on the complete
+rows (:func:`icwm_mj.models.targets.complete_rows`): a hidden entry's -99 has no physical residual,
+and σ_y is the std over those rows (:func:`width_unit`). Sampling spine + cloud
 gives a predictive distribution per transition; :func:`summarize_uncertainty` turns 1,000 draws per
 transition into the paper's per-dimension cloud width, the OOD/ID width-inflation ratio per named
 state dimension and the share of dimensions inflating by more than 1.5x. C-VAE is summarized from
@@ -28,9 +31,11 @@ import torch
 import zuko
 
 from icwm_mj.data import Transitions
+from icwm_mj.envs.schema import MISSING
 from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, load_model
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, NotFittedError
+from icwm_mj.models.targets import complete_rows
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 
 CLOUD_SCHEMA_VERSION = 1
@@ -92,6 +97,7 @@ class SpineCloud:
         self.flow: zuko.flows.NSF | None = None
         self.record: TrainRecord | None = None
         self.device = spine.device
+        self.unit: np.ndarray | None = None    # set by fit() on data with hidden entries
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -99,26 +105,40 @@ class SpineCloud:
 
     @property
     def target_std(self) -> np.ndarray:
-        """``(d_s,)`` the spine's training target std: the unit of widths."""
-        return self.spine.target_std
+        """``(d_s,)`` the unit of residuals and widths: the spine's training target std, or on data
+        with hidden entries the std over the complete rows (:func:`width_unit`)."""
+        return self.spine.target_std if self.unit is None else self.unit
 
     def context(self, states: np.ndarray, actions: np.ndarray) -> torch.Tensor:
         """``(n, d_s + d_a)`` the flow's conditioning input: (s, a) standardized by the spine's statistics."""
         x = torch.as_tensor(np.concatenate([states, actions], axis=1), dtype=torch.float32, device=self.device)
         return (x - self.spine._stats["x_mean"]) / self.spine._stats["x_std"]
 
-    def _residuals(self, data: Transitions) -> torch.Tensor:
+    def _fit_rows(self, data: Transitions, field: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Context and residuals of the complete rows of ``data``; the spine predicts every row, so
+        a recurrent spine keeps its history. A variable hidden in every row has residual 0."""
+        keep = complete_rows(data)
+        if not keep.any():
+            raise DatasetError(f"{field}: no transition has every variable observed at t and t + 1")
         r = (data.next_states - self.spine.predict_dataset(data)) / self.target_std
-        return torch.as_tensor(r, dtype=torch.float32, device=self.device)
+        r[(data.states == MISSING) | (data.next_states == MISSING)] = 0.0
+        c = self.context(data.states, data.actions)
+        r = torch.as_tensor(r, dtype=torch.float32, device=self.device)
+        if keep.all():
+            return c, r
+        rows = torch.as_tensor(np.flatnonzero(keep), device=self.device)
+        return c[rows], r[rows]
 
     def fit(self, train: Transitions, val: Transitions) -> "SpineCloud":
-        """Fit the cloud on the frozen spine's residuals on ``train``; early-stop on ``val`` NLL."""
+        """Fit the cloud on the frozen spine's residuals on ``train``; early-stop on ``val`` NLL.
+        With hidden entries, on the complete rows of each, in the unit of :func:`width_unit`."""
         cfg = self.train_config
         torch.set_num_threads(cfg.n_threads)
         d_s = self.spine.d_s
+        self.unit = width_unit(train)
         self.flow = _make_flow(d_s, d_s + self.spine.d_a, self.flow_config, cfg.seed).to(self.device)
-        c_tr, r_tr = self.context(train.states, train.actions), self._residuals(train)
-        c_va, r_va = self.context(val.states, val.actions), self._residuals(val)
+        c_tr, r_tr = self._fit_rows(train, "train")
+        c_va, r_va = self._fit_rows(val, "val")
         flow = self.flow
 
         def batch_loss(rows: torch.Tensor) -> torch.Tensor:
@@ -128,7 +148,7 @@ class SpineCloud:
             return -flow(c_va).log_prob(r_va).mean().reshape(1)
 
         gens = [torch.Generator().manual_seed(cfg.seed)]
-        self.record = run_training(flow, 1, train.n, batch_loss, val_score, gens, cfg.epochs or 100,
+        self.record = run_training(flow, 1, c_tr.shape[0], batch_loss, val_score, gens, cfg.epochs or 100,
                                    cfg, self.device, desc=f"cloud[{self.spine.kind}]")
         flow.eval()
         return self
@@ -161,7 +181,8 @@ class SpineCloud:
         blob = buf.getvalue()
         manifest = {"schema_version": CLOUD_SCHEMA_VERSION, "flow_config": asdict(self.flow_config),
                     "train_config": asdict(self.train_config), "record": asdict(self.record),
-                    "spine_kind": self.spine.kind, "cloud_sha256": hashlib.sha256(blob).hexdigest()}
+                    "spine_kind": self.spine.kind, "cloud_sha256": hashlib.sha256(blob).hexdigest(),
+                    "unit": None if self.unit is None else self.unit.tolist()}
         atomic_write_bytes(path / "cloud.pt", blob)
         write_manifest(path / "manifest.json", manifest)   # self-hashed: load refuses any edit
         return path
@@ -195,6 +216,11 @@ class SpineCloud:
         cloud.flow.load_state_dict(torch.load(io.BytesIO(blob), map_location=cloud.device, weights_only=True))
         cloud.flow.eval()
         cloud.record = TrainRecord.from_dict(manifest["record"])
+        unit = manifest.get("unit")
+        if unit is not None:
+            cloud.unit = np.asarray(unit, dtype=np.float64)
+            if cloud.unit.shape != (spine.d_s,):
+                raise CheckpointError(f"unit: expected {spine.d_s} values, got {cloud.unit.shape}")
         return cloud
 
 
@@ -208,6 +234,18 @@ class PredictiveSampler(Protocol):
 
     def sample(self, states: np.ndarray, actions: np.ndarray, history: tuple[np.ndarray, np.ndarray] | None = None,
                n_draws: int = 1000, seed: int = 0) -> np.ndarray: ...
+
+
+def width_unit(data: Transitions) -> np.ndarray | None:
+    """``(d_s,)`` the unit of widths on ``data`` with hidden entries: the std of s_{t+1} over the
+    complete rows (:func:`complete_rows`, the rows the cloud is fitted and summarized on), 1 where a
+    column is constant there; None when every row is complete (the model's own training target std
+    is the unit)."""
+    keep = complete_rows(data)
+    if keep.all():
+        return None
+    std = data.next_states[keep].std(axis=0) if keep.any() else np.zeros(data.next_states.shape[1])
+    return np.where(std > 1e-8, std, 1.0)
 
 
 def cloud_widths(samples: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -244,16 +282,27 @@ class UncertaintySummary:
 
 
 def summarize_uncertainty(source: PredictiveSampler, id_data: Transitions, ood_data: Transitions,
-                          n_draws: int = 1000, threshold: float = 1.5, seed: int = 0) -> UncertaintySummary:
+                          n_draws: int = 1000, threshold: float = 1.5, seed: int = 0,
+                          unit: np.ndarray | None = None) -> UncertaintySummary:
     """Width per dimension in and out of distribution, the OOD/ID inflation and the share > ``threshold``.
 
     ``source`` is a :class:`SpineCloud` or a C-VAE (its latent posterior). ``n_draws`` draws per transition.
+    The widths average over the complete rows (:func:`complete_rows`; a recurrent model's history
+    comes from all rows), in units of ``unit`` (default ``source.target_std``).
     """
     model = source.spine if isinstance(source, SpineCloud) else source
+    scale = source.target_std if unit is None else unit
     widths = []
-    for data in (id_data, ood_data):
-        draws = source.sample(data.states, data.actions, model.history_for(data), n_draws=n_draws, seed=seed)
-        widths.append(cloud_widths(draws, source.target_std).mean(axis=0))
+    for field, data in (("id_data", id_data), ("ood_data", ood_data)):
+        keep = complete_rows(data)
+        if not keep.any():
+            raise DatasetError(f"{field}: no transition has every variable observed at t and t + 1")
+        states, actions, history = data.states, data.actions, model.history_for(data)
+        if not keep.all():
+            states, actions = states[keep], actions[keep]
+            history = None if history is None else tuple(h[keep] for h in history)
+        draws = source.sample(states, actions, history, n_draws=n_draws, seed=seed)
+        widths.append(cloud_widths(draws, scale).mean(axis=0))
     ratio = widths[1] / np.maximum(widths[0], 1e-12)
     return UncertaintySummary(tuple(source.state_names), widths[0], widths[1], ratio,
                               float(np.mean(ratio > threshold)), threshold)

@@ -24,3 +24,13 @@ def observed_targets(data, outputs: np.ndarray) -> np.ndarray | None:
     metrics score them; None when every entry is (no MISSING anywhere: the loss is the plain mean)."""
     ok = (data.states[:, outputs] != MISSING) & (data.next_states[:, outputs] != MISSING)
     return None if ok.all() else ok
+
+
+def complete_rows(data) -> np.ndarray:
+    """``(n,)`` bool: rows of ``data`` (Transitions) where every variable that is observed anywhere in
+    ``data`` is observed at t and t + 1. A variable MISSING in every row (navigation's peer goals
+    under partial observation) is a constant and does not count; an agent that is in view only at
+    times (two_door) does."""
+    hid_t, hid_t1 = data.states == MISSING, data.next_states == MISSING
+    never = hid_t.all(axis=0) & hid_t1.all(axis=0)
+    return ~(hid_t | hid_t1)[:, ~never].any(axis=1)

@@ -178,3 +178,22 @@ def test_analyses_of_a_slice_go_to_its_folder_and_into_the_assembled_report(tmp_
     assert new and all(p.parent.parent.name.startswith("analysis-") for p in new)     # no sweep cell ran
     assert assemble(["--env", "give_way", "--slices", str(folder), "--out", str(tmp_path / "a")]) == 0
     assert "## Slice obs=full: Structure vs error" in (tmp_path / "a" / "report.md").read_text()
+
+
+def test_the_cloud_inputs_are_prefixes_holding_enough_complete_rows():
+    """With an agent hidden at times, the uncertainty cell draws on a contiguous prefix that holds
+    ``n`` complete rows (a recurrent spine keeps its history); without, the first ``n`` rows."""
+    from icwm_mj.analyses.uncertainty import complete_prefix
+    from icwm_mj.data import Transitions
+    from icwm_mj.envs.schema import MISSING
+
+    s = np.arange(20.0)[:, None].repeat(2, axis=1)
+    s[[0, 1, 2, 5, 6], 1] = MISSING                       # b hidden at t in rows 0-2, 5-6
+    s1 = s + 1.0
+    s1[[4, 5, 11], 1] = MISSING                           # ... and at t + 1 in rows 4, 5, 11
+    data = Transitions(s, np.zeros((20, 1)), s1, np.zeros(20, int), ("a", "b"), ("u",))
+    # complete rows: 3, 7, 8, 9, 10, 12, ...: the 4th is row 9
+    assert complete_prefix(data, 4).n == 10
+    assert complete_prefix(data, 100).n == 20
+    full = Transitions(s[:, :1], np.zeros((20, 1)), s1[:, :1], np.zeros(20, int), ("a",), ("u",))
+    assert complete_prefix(full, 4).n == 4

@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from icwm_mj.envs.schema import MISSING
 from icwm_mj.evaluation import interval_coverage
 from icwm_mj.models import (
     CVAE,
     ICWM,
+    DatasetError,
     FlowConfig,
     ModelConfig,
     NotFittedError,
@@ -17,7 +19,9 @@ from icwm_mj.models import (
     Transitions,
     cloud_widths,
     summarize_uncertainty,
+    width_unit,
 )
+from icwm_mj.models.targets import complete_rows
 
 
 def heteroscedastic(n: int, rng: np.random.Generator, lo: float = -1.0, hi: float = 1.0):
@@ -88,3 +92,56 @@ def test_cvae_posterior_summary(cloud_and_data) -> None:
 def test_cloud_needs_a_fitted_spine() -> None:
     with pytest.raises(NotFittedError):
         SpineCloud(ICWM())
+
+
+def with_hidden_peer(n: int, rng: np.random.Generator, hidden: float = 0.8):
+    """:func:`heteroscedastic` plus agent1.x' = 0.9 agent1.x + 0.1 ξ, MISSING at t and t + 1 in a
+    share ``hidden`` of the rows (an agent out of view), and a column MISSING in every row."""
+    data, _ = heteroscedastic(n, rng)
+    x1 = rng.uniform(-1, 1, size=n)
+    nx1 = 0.9 * x1 + 0.1 * rng.normal(size=n)
+    out = rng.random(n) < hidden
+    never = np.full(n, MISSING)
+    s = np.c_[data.states, np.where(out, MISSING, x1), never]
+    s1 = np.c_[data.next_states, np.where(out, MISSING, nx1), never]
+    return Transitions(s, data.actions, s1, data.episode_ids, data.state_names + ("agent1.x", "agent1.goal0.dx"),
+                       data.action_names)
+
+
+def test_complete_rows_ignore_a_variable_hidden_everywhere() -> None:
+    s = np.array([[0.0, MISSING, MISSING], [1.0, 2.0, MISSING], [2.0, 3.0, MISSING], [3.0, 5.0, MISSING]])
+    s1 = np.array([[1.0, MISSING, MISSING], [2.0, MISSING, MISSING], [3.0, 4.0, MISSING], [5.0, 4.0, MISSING]])
+    data = Transitions(s, np.zeros((4, 1)), s1, np.zeros(4, int), ("a", "b", "c"), ("u",))
+    # row 0: b hidden at t; row 1: b leaves view at t + 1; c is hidden in every row and does not count
+    np.testing.assert_array_equal(complete_rows(data), [False, False, True, True])
+    assert width_unit(data.subset([2, 3])) is None                 # no hidden entry that counts
+    # std of s_{t+1} over rows 2-3: a (3, 5) -> 1; b (4, 4) constant and c never seen -> 1
+    np.testing.assert_allclose(width_unit(data), [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(width_unit(Transitions(s, np.zeros((4, 1)), s1 * [2, 1, 1], np.zeros(4, int),
+                                                      ("a", "b", "c"), ("u",))), [2.0, 1.0, 1.0])
+
+
+def test_cloud_on_hidden_entries_fits_the_observed_rows() -> None:
+    rng = np.random.default_rng(3)
+    train, val, test = with_hidden_peer(4000, rng), with_hidden_peer(1000, rng), with_hidden_peer(600, rng)
+    spine = ICWM(train=TrainConfig(epochs=30, batch_size=256, progress=False)).fit(train, val, np.ones(5))
+    cloud = SpineCloud(spine, FlowConfig(transforms=2, hidden_features=(32, 32)),
+                       TrainConfig(epochs=100, patience=10, batch_size=64, progress=False)).fit(train, val)
+    unit = width_unit(train)
+    np.testing.assert_array_equal(cloud.target_std, unit)
+    # the -99 made the spine's unit of agent1.x ~40x its observed std (0.9 * U(-1, 1) + noise: ~0.53)
+    assert 0.48 < unit[2] < 0.58 and spine.target_std[2] > 30 * unit[2]
+    summary = summarize_uncertainty(cloud, test, test, n_draws=500)
+    # each physical width is the spine's residual std on the complete rows in that unit (agent1.x:
+    # its 0.1 noise / 0.53 plus the spine's error; measured 0.91-1.2x)
+    keep = complete_rows(test)
+    resid = (test.next_states - spine.predict_dataset(test))[keep].std(axis=0) / unit
+    ratio = summary.width_id[:3] / resid[:3]
+    assert np.all((ratio > 0.75) & (ratio < 1.35)), ratio
+    np.testing.assert_allclose(summary.inflation[:3], 1.0)       # the same rows in and out
+    # agent1 entering view (row 0) and leaving it (row 1): seen, but in no complete row
+    s, s1 = test.states[:2].copy(), test.next_states[:2].copy()
+    s[0, 2], s1[0, 2], s[1, 2], s1[1, 2] = MISSING, 0.5, 0.5, MISSING
+    half_seen = Transitions(s, test.actions[:2], s1, test.episode_ids[:2], test.state_names, test.action_names)
+    with pytest.raises(DatasetError, match="id_data"):
+        summarize_uncertainty(cloud, half_seen, test, n_draws=50)
