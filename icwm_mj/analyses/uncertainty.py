@@ -155,7 +155,11 @@ def _section_uncertainty(ctx, s: dict) -> str:
     lines = [f"{s['n_fits']} spine-and-cloud fits (zuko NSF on the frozen spine's residuals; C-VAE: its own "
              "posterior), in-distribution transitions from each model's validation split, out-of-distribution from the "
              "adversarial set; width = std of the draws in units of the training target std, per physical dimension "
-             "(derived rel.* columns left out), inflation = OOD / ID width.", ""]
+             "(derived rel.* columns left out), inflation = OOD / ID width."
+             + (" With an agent hidden at times (partial observation), the cloud is fitted and its widths averaged on "
+                "the complete rows (every variable that is ever observed is observed at t and t + 1), in the std of "
+                "s_{t+1} over those rows; n_id / n_ood count complete rows." if "partial" in ctx.profile.obs else ""),
+             ""]
     header = ["model", "fits", "ID width (IQR)", "OOD width (IQR)", "median inflation", "share > 1.5x (IQR)"]
     share = {r["model"]: r for r in s["share"]}
     body = [[NAMES.get(w["model"], w["model"]), w["n_fits"],
