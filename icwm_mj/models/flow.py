@@ -67,6 +67,14 @@ class FlowConfig:
         object.__setattr__(self, "hidden_features", tuple(int(h) for h in self.hidden_features))
 
 
+def _complete_rows(data: Transitions, field: str) -> np.ndarray:
+    """:func:`complete_rows` of ``data``, refused by ``field`` when there is none."""
+    keep = complete_rows(data)
+    if not keep.any():
+        raise DatasetError(f"{field}: no transition has every variable observed at t and t + 1")
+    return keep
+
+
 def _make_flow(d_s: int, d_in: int, cfg: FlowConfig, seed: int) -> zuko.flows.NSF:
     """Build the flow; zuko initializes from the global RNG, so do it inside a seeded fork."""
     with torch.random.fork_rng(devices=[]):
@@ -117,9 +125,7 @@ class SpineCloud:
     def _fit_rows(self, data: Transitions, field: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Context and residuals of the complete rows of ``data``; the spine predicts every row, so
         a recurrent spine keeps its history. A variable hidden in every row has residual 0."""
-        keep = complete_rows(data)
-        if not keep.any():
-            raise DatasetError(f"{field}: no transition has every variable observed at t and t + 1")
+        keep = _complete_rows(data, field)
         r = (data.next_states - self.spine.predict_dataset(data)) / self.target_std
         r[(data.states == MISSING) | (data.next_states == MISSING)] = 0.0
         c = self.context(data.states, data.actions)
@@ -294,9 +300,7 @@ def summarize_uncertainty(source: PredictiveSampler, id_data: Transitions, ood_d
     scale = source.target_std if unit is None else unit
     widths = []
     for field, data in (("id_data", id_data), ("ood_data", ood_data)):
-        keep = complete_rows(data)
-        if not keep.any():
-            raise DatasetError(f"{field}: no transition has every variable observed at t and t + 1")
+        keep = _complete_rows(data, field)
         states, actions, history = data.states, data.actions, model.history_for(data)
         if not keep.all():
             states, actions = states[keep], actions[keep]
