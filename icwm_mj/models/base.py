@@ -37,7 +37,7 @@ from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
 from icwm_mj.models.gates import GATE_KINDS, align_mask, prepare_mask
-from icwm_mj.models.targets import observed_targets, residual_base
+from icwm_mj.models.targets import observed_next_std, observed_targets, residual_base
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 
 SCHEMA_VERSION = 2
@@ -142,6 +142,7 @@ class WorldModel:
         self.derived: DerivedOutputs | None = None
         self.device = torch.device("cpu")
         self._stats: dict[str, torch.Tensor] = {}
+        self.target_std_observed = True     # False only for a checkpoint that predates it (load)
         self._noise: torch.Generator | None = None  # C-VAE sampling during training
 
     # ---- subclass hooks -------------------------------------------------------------------------
@@ -285,7 +286,7 @@ class WorldModel:
         else:
             y_mean, y_std = y_raw.mean(axis=0), y_raw.std(axis=0)
         x_std = flat.std(axis=0)
-        s_std = train.next_states.std(axis=0)
+        s_std = observed_next_std(train)
         self._stats = {
             "x_mean": torch.tensor(flat.mean(axis=0), dtype=torch.float32),
             "x_std": torch.tensor(np.where(x_std > 1e-8, x_std, 1.0), dtype=torch.float32),
@@ -379,7 +380,9 @@ class WorldModel:
 
     @property
     def target_std(self) -> np.ndarray:
-        """``(d_s,)`` training std of s_{t+1} (the unit of "normalized" widths)."""
+        """``(d_s,)`` training std of s_{t+1} over its observed entries (the unit of "normalized"
+        widths and errors). A checkpoint saved before 2026-12-24 counted the -99 of hidden entries in
+        it: ``target_std_observed`` is False for one."""
         if self.core is None:
             raise NotFittedError(f"{self.kind}: call fit() or load() first")
         return self._stats["s_std"].cpu().numpy().astype(np.float64)
@@ -410,6 +413,7 @@ class WorldModel:
             "n_params": self.n_params,
             "record": asdict(self.record),
             "weights_sha256": _sha256(blob),
+            "target_std_over": "observed entries",
         }
         atomic_write_bytes(path / "weights.pt", blob)
         write_manifest(path / "manifest.json", manifest)   # self-hashed: load refuses any edit
@@ -447,6 +451,7 @@ class WorldModel:
         if model.gate is not None and _sha256(model.gate.tobytes()) != mask["sha256"]:
             raise CheckpointError("mask: stored gate values do not match their sha256")
         model.record = TrainRecord.from_dict(manifest["record"])
+        model.target_std_observed = manifest.get("target_std_over") == "observed entries"
         model.device = resolve_device(device)
         tensors = torch.load(io.BytesIO(blob), map_location=model.device, weights_only=True)
         gens = member_generators(0, model.n_members)

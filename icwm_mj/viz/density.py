@@ -29,7 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from icwm_mj.viz.replay import DEFAULT_HOST, ViewError, recording_serializers, start_viser, write_recordings
+from icwm_mj.envs.schema import MISSING
+from icwm_mj.viz.replay import (
+    DEFAULT_HOST,
+    ViewError,
+    error_unit,
+    recording_serializers,
+    start_viser,
+    write_recordings,
+)
 from icwm_mj.viz.scene3d import SceneDrawer, scene_geometry, set_camera
 
 ZONE_COLOR = (0, 200, 230)
@@ -88,7 +96,8 @@ def merge_maps(label: str, maps: Sequence, seed: int = 0) -> DensityMap:
 def maps_from_models(probes: Sequence, models: Sequence, *, flag: bool = True, q: float = Q,
                      n_permutations: int = N_PERMUTATIONS) -> list[DensityMap]:
     """One :class:`DensityMap` per ``(label, model)`` on the probe datasets ``probes``; σ_d of the
-    normalization is the model's training-target std (``WorldModel.target_std``)."""
+    normalization is the model's training-target std over observed entries (``WorldModel.target_std``),
+    and on a probe with hidden agents only observed entries are scored, as in the analyses."""
     from icwm_mj.evaluation import error_density as ed
     from icwm_mj.scenes.layout import Layout
 
@@ -100,9 +109,11 @@ def maps_from_models(probes: Sequence, models: Sequence, *, flag: bool = True, q
                     tuple(model.action_names) != tuple(ds.action_schema.names):
                 raise ViewError(f"{label}: the model's variable names differ from the probe dataset's")
             tr = ds.transitions()
-            maps.append(ed.error_map(model.predict_dataset(tr), tr.next_states, model.target_std, ds.schema,
+            hidden = bool((tr.states == MISSING).any() or (tr.next_states == MISSING).any())
+            maps.append(ed.error_map(model.predict_dataset(tr), tr.next_states, error_unit(model, hidden), ds.schema,
                                      ed.ProbeGrid.from_manifest(ds.manifest), Layout.from_dict(ds.manifest["layout"]),
-                                     flag=flag, q=q, n_permutations=n_permutations, seed=k))
+                                     flag=flag, q=q, n_permutations=n_permutations, seed=k,
+                                     **({"missing": MISSING, "states": tr.states} if hidden else {})))
         out.append(merge_maps(label, maps))
     return out
 

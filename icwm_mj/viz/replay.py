@@ -30,6 +30,7 @@ import socket
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -221,9 +222,20 @@ def attach_model(source: Source, model_dir: str | Path) -> Source:
         raise ViewError(f"{model_dir}: the model's variables ({len(wm.state_names)} states, "
                         f"{len(wm.action_names)} actions) differ from {source.path}'s")
     source.world_model = wm
-    source.target_std = wm.target_std
+    source.target_std = error_unit(wm, hidden=source.dataset.manifest.get("obs_mode") == "partial")
     source._cache.clear()
     return source
+
+
+def error_unit(wm, hidden: bool) -> np.ndarray:
+    """The unit of normalized errors: ``wm``'s training std of s_{t+1} over its observed entries. A
+    checkpoint that predates that std counted the -99 of hidden entries in it; on data with hidden
+    entries (``hidden``) its unit is inflated, and a warning says so."""
+    if hidden and not getattr(wm, "target_std_observed", True):
+        warnings.warn(f"{wm.kind}: this checkpoint's target std counts hidden (-99) entries (saved before "
+                      "it was taken over observed entries); normalized errors on hidden agents are too "
+                      "small: refit it for comparable numbers", stacklevel=2)
+    return wm.target_std
 
 
 def predict_episode(wm, ep: Episode, state_names, action_names) -> np.ndarray:

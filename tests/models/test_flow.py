@@ -7,7 +7,9 @@ import pytest
 
 from icwm_mj.envs.schema import MISSING
 from icwm_mj.evaluation import interval_coverage
+from icwm_mj.io import read_manifest, write_manifest
 from icwm_mj.models import (
+    AWM,
     CVAE,
     ICWM,
     DatasetError,
@@ -18,6 +20,7 @@ from icwm_mj.models import (
     TrainConfig,
     Transitions,
     cloud_widths,
+    load_model,
     summarize_uncertainty,
     width_unit,
 )
@@ -121,6 +124,24 @@ def test_complete_rows_ignore_a_variable_hidden_everywhere() -> None:
                                                       ("a", "b", "c"), ("u",))), [2.0, 1.0, 1.0])
 
 
+def test_target_std_is_over_observed_entries(tmp_path) -> None:
+    data = with_hidden_peer(2000, np.random.default_rng(4))
+    model = AWM(train=TrainConfig(epochs=1, batch_size=256, progress=False)).fit(data, data)
+    seen = data.next_states[:, 2] != MISSING
+    assert 0.15 < seen.mean() < 0.25
+    np.testing.assert_allclose(model.target_std[2], data.next_states[seen, 2].std(), rtol=1e-6)
+    np.testing.assert_allclose(model.target_std[:2], data.next_states[:, :2].std(axis=0), rtol=1e-6)
+    assert model.target_std[3] == 1.0                  # never seen: no spread, the unit is 1
+    loaded = load_model(model.save(tmp_path / "m"))
+    assert loaded.target_std_observed
+    np.testing.assert_array_equal(loaded.target_std, model.target_std)
+    # a checkpoint saved before the std dropped hidden entries has no target_std_over: flagged
+    content = read_manifest(tmp_path / "m" / "manifest.json")
+    del content["target_std_over"]
+    write_manifest(tmp_path / "m" / "manifest.json", content)
+    assert not load_model(tmp_path / "m").target_std_observed
+
+
 def test_cloud_on_hidden_entries_fits_the_observed_rows() -> None:
     rng = np.random.default_rng(3)
     train, val, test = with_hidden_peer(4000, rng), with_hidden_peer(1000, rng), with_hidden_peer(600, rng)
@@ -129,8 +150,9 @@ def test_cloud_on_hidden_entries_fits_the_observed_rows() -> None:
                        TrainConfig(epochs=100, patience=10, batch_size=64, progress=False)).fit(train, val)
     unit = width_unit(train)
     np.testing.assert_array_equal(cloud.target_std, unit)
-    # the -99 made the spine's unit of agent1.x ~40x its observed std (0.9 * U(-1, 1) + noise: ~0.53)
-    assert 0.48 < unit[2] < 0.58 and spine.target_std[2] > 30 * unit[2]
+    # agent1.x: 0.9 * U(-1, 1) + noise, std ~0.53 over the complete rows and over every row it is seen
+    # in (the spine's unit; with the -99 counted it was ~40x that)
+    assert 0.48 < unit[2] < 0.58 and abs(spine.target_std[2] / unit[2] - 1) < 0.1
     summary = summarize_uncertainty(cloud, test, test, n_draws=500)
     # each physical width is the spine's residual std on the complete rows in that unit (agent1.x:
     # its 0.1 noise / 0.53 plus the spine's error; measured 0.91-1.2x)

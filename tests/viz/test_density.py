@@ -11,7 +11,14 @@ from icwm_mj.collect.storage import load_dataset
 from icwm_mj.evaluation import error_density as ed
 from icwm_mj.scenes.layout import Layout
 from icwm_mj.viz.density import load_models, load_probes, maps_from_models, record_density, zone_outline
-from icwm_mj.viz.replay import ViewError, decode_recording, embedded_recording, read_recording
+from icwm_mj.viz.replay import (
+    ViewError,
+    attach_model,
+    decode_recording,
+    embedded_recording,
+    load_source,
+    read_recording,
+)
 
 
 @pytest.fixture(scope="module")
@@ -121,3 +128,43 @@ def test_density_from_the_command_line(give_way, tmp_path, capsys):
     assert main(["--density", *map(str, paths), "--maps", str(tmp_path), "--record", str(out)]) == 2
     err = capsys.readouterr().err
     assert "maps.npz" in err
+
+
+def test_maps_on_hidden_agents_score_observed_entries_only(tmp_path):
+    """two_door partial: agent 1 is hidden (-99) in ~92% of probe rows; the map scores only the
+    observed entries in units of their std, as the analyses' maps do, and a checkpoint whose std
+    counted the -99 is flagged."""
+    import torch
+
+    from icwm_mj.envs.schema import MISSING
+    from icwm_mj.evaluation.metrics import observed_std
+    from icwm_mj.io import read_manifest, write_manifest
+    from icwm_mj.models import AWM, ModelConfig, TrainConfig
+
+    torch.set_num_threads(1)
+    paths = collect_probes("two_door", tmp_path / "probes", obs="partial", per_cell=3, progress=False)
+    layout, probes = load_probes(paths)
+    tr = probes[0].transitions()
+    assert 0.85 < (tr.next_states == MISSING).any(axis=1).mean() < 0.97
+    model = AWM(ModelConfig(n_agents=2), TrainConfig(epochs=2, seed=0, progress=False, device="cpu"))
+    folder = model.fit(tr, tr).save(tmp_path / "awm")
+    np.testing.assert_allclose(model.target_std, np.where(observed_std(tr.next_states, MISSING) > 1e-8,
+                                                          observed_std(tr.next_states, MISSING), 1.0), rtol=1e-5)
+    [m] = maps_from_models(probes, load_models([f"0.5={folder}"]), flag=False)
+    per, naive = [], []
+    for ds in probes:
+        t = ds.transitions()
+        grid, pred = ed.ProbeGrid.from_manifest(ds.manifest), model.predict_dataset(t)
+        per.append(ed.error_map(pred, t.next_states, model.target_std, ds.schema, grid, layout, flag=False,
+                                missing=MISSING, states=t.states))
+        naive.append(ed.error_map(pred, t.next_states, model.target_std, ds.schema, grid, layout, flag=False))
+    np.testing.assert_array_equal(m.err, ed.merged_cells(per)[1])
+    # counting the hidden entries' -99 as values would put errors of ~1e4 in those cells
+    assert np.nanmax(m.err) < 100 < np.nanmax(ed.merged_cells(naive)[1])
+    content = read_manifest(folder / "manifest.json")
+    del content["target_std_over"]
+    write_manifest(folder / "manifest.json", content)
+    with pytest.warns(UserWarning, match="hidden"):
+        maps_from_models(probes, load_models([f"0.5={folder}"]), flag=False)
+    with pytest.warns(UserWarning, match="hidden"):         # the replay's per-step error: the same unit
+        attach_model(load_source(paths[0]), folder)
