@@ -34,6 +34,16 @@ def _as_2d(name: str, value: np.ndarray) -> np.ndarray:
     return arr
 
 
+def observed_std(x: np.ndarray, missing: float | None = None) -> np.ndarray:
+    """``(d,)`` std of each column of ``x (n, d)`` over its rows that are not ``missing`` (0 for a
+    column never observed)."""
+    a = np.asarray(x, dtype=np.float64)
+    if missing is None:
+        return a.std(axis=0)
+    return np.array([a[a[:, d] != missing, d].std() if (a[:, d] != missing).any() else 0.0
+                     for d in range(a.shape[1])])
+
+
 @dataclass(frozen=True)
 class Transitions:
     """Named transitions for world-model training and evaluation.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from icwm_mj.data import DatasetError, Transitions
+from icwm_mj.data import DatasetError, Transitions, observed_std
 
 
 def _data(ids=(0, 0, 0, 1, 1)) -> Transitions:
@@ -57,3 +57,11 @@ def test_the_models_re_export_the_contract() -> None:
     import icwm_mj.models.errors
     assert icwm_mj.models.Transitions is Transitions
     assert icwm_mj.models.DatasetError is icwm_mj.models.errors.DatasetError is DatasetError
+
+
+def test_observed_std_skips_hidden_entries():
+    m = -99.0
+    x = np.array([[1.0, 2.0], [1.0, m], [3.0, 2.0], [m, m]])
+    assert observed_std(x, m).tolist() == pytest.approx([np.std([1.0, 1.0, 3.0]), 0.0])   # dim 1: (2, 2)
+    assert observed_std(x).tolist() == pytest.approx(x.std(axis=0).tolist())
+    assert observed_std(np.array([[m], [m]]), m).tolist() == [0.0]                          # never observed

@@ -53,8 +53,8 @@ def map_cell(ctx, model, probes, flag: bool):
         import torch
 
         from icwm_mj.collect import load_dataset
+        from icwm_mj.data import observed_std
         from icwm_mj.evaluation.baselines import Ridge, persistence
-        from icwm_mj.evaluation.metrics import observed_std
         from icwm_mj.scenes.layout import Layout
         from icwm_mj.sweep import stages
 

@@ -101,16 +101,6 @@ def delta_variance(pred: np.ndarray, target: np.ndarray, missing: float | None =
     return mse(pred, target, missing, states) / var
 
 
-def observed_std(x: np.ndarray, missing: float | None = None) -> np.ndarray:
-    """``(d,)`` std of each column of ``x (n, d)`` over its rows that are not ``missing`` (0 for a
-    column never observed)."""
-    a = np.asarray(x, dtype=np.float64)
-    if missing is None:
-        return a.std(axis=0)
-    return np.array([a[a[:, d] != missing, d].std() if (a[:, d] != missing).any() else 0.0
-                     for d in range(a.shape[1])])
-
-
 def nearest_training_distance(train: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(n_points,) Euclidean distance from each row of ``points`` to its nearest row of ``train``,
     both ``(n, d)`` and in the same (standardized) units: how far an evaluation state lies outside

@@ -31,13 +31,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from icwm_mj.data import Transitions
+from icwm_mj.data import Transitions, observed_std
+from icwm_mj.envs.schema import MISSING
 from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
 from icwm_mj.models.gates import GATE_KINDS, align_mask, prepare_mask
-from icwm_mj.models.targets import observed_next_std, observed_targets, residual_base
+from icwm_mj.models.targets import observed_targets, residual_base
 from icwm_mj.models.train import TrainConfig, TrainRecord, resolve_device, run_training
 
 SCHEMA_VERSION = 2
@@ -286,7 +287,8 @@ class WorldModel:
         else:
             y_mean, y_std = y_raw.mean(axis=0), y_raw.std(axis=0)
         x_std = flat.std(axis=0)
-        s_std = observed_next_std(train)
+        hidden = (train.next_states == MISSING).any()
+        s_std = observed_std(train.next_states, MISSING if hidden else None)   # over observed entries
         self._stats = {
             "x_mean": torch.tensor(flat.mean(axis=0), dtype=torch.float32),
             "x_std": torch.tensor(np.where(x_std > 1e-8, x_std, 1.0), dtype=torch.float32),

@@ -26,20 +26,6 @@ def observed_targets(data, outputs: np.ndarray) -> np.ndarray | None:
     return None if ok.all() else ok
 
 
-def observed_next_std(data) -> np.ndarray:
-    """``(d_s,)`` std of each column of s_{t+1} in ``data`` (Transitions) over its rows that are not
-    MISSING (nan for a column hidden in every row); the plain std when nothing is hidden."""
-    s = data.next_states
-    hidden = s == MISSING
-    if not hidden.any():
-        return s.std(axis=0)
-    seen = ~hidden
-    n = seen.sum(axis=0)
-    mean = np.where(seen, s, 0.0).sum(axis=0) / np.maximum(n, 1)
-    var = np.where(seen, (s - mean) ** 2, 0.0).sum(axis=0) / np.maximum(n, 1)
-    return np.where(n > 0, np.sqrt(var), np.nan)
-
-
 def complete_rows(data) -> np.ndarray:
     """``(n,)`` bool: rows of ``data`` (Transitions) where every variable that is observed anywhere in
     ``data`` is observed at t and t + 1. A variable MISSING in every row (navigation's peer goals

@@ -274,7 +274,7 @@ def test_hidden_entries_leave_the_normalized_error_and_delta_variance():
     """Row 0 is seen everywhere; in row 1 the target hides dim 1 (-99), in row 2 the current state
     hides dim 0 (the variable enters view), in row 3 everything is hidden. A -99 counted as a value
     would give errors near 1e4; over the observed entries they are the plain squared errors."""
-    from icwm_mj.evaluation.metrics import delta_variance, normalized_error, observed_std
+    from icwm_mj.evaluation.metrics import delta_variance, normalized_error
 
     m = -99.0
     target = np.array([[1.0, 2.0], [1.0, m], [3.0, 2.0], [m, m]])
@@ -286,5 +286,3 @@ def test_hidden_entries_leave_the_normalized_error_and_delta_variance():
     # dim 0 over rows 0 and 1 (row 2's state hides it): (1 + 0) / 2; dim 1 over rows 0 and 2: (0 + 4) / 2
     var = np.var([1.0, 1.0, 3.0]) + np.var([2.0, 2.0])
     assert delta_variance(pred, target, m, states) == pytest.approx((0.5 + 2.0) / var)
-    assert observed_std(target, m).tolist() == pytest.approx([np.std([1.0, 1.0, 3.0]), 0.0])
-    assert observed_std(target).tolist() == pytest.approx(target.std(axis=0).tolist())

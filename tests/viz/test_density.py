@@ -136,8 +136,8 @@ def test_maps_on_hidden_agents_score_observed_entries_only(tmp_path):
     counted the -99 is flagged."""
     import torch
 
+    from icwm_mj.data import observed_std
     from icwm_mj.envs.schema import MISSING
-    from icwm_mj.evaluation.metrics import observed_std
     from icwm_mj.io import read_manifest, write_manifest
     from icwm_mj.models import AWM, ModelConfig, TrainConfig
 
