@@ -23,6 +23,7 @@ import hashlib
 import io
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -282,7 +283,9 @@ class WorldModel:
         w_tr, w_va = observed_targets(train, self.outputs), observed_targets(val, self.outputs)
         if w_tr is not None:        # target statistics over the observed entries only
             y_raw = np.where(w_tr, y_raw, np.nan)
-            y_mean, y_std = np.nan_to_num(np.nanmean(y_raw, axis=0)), np.nan_to_num(np.nanstd(y_raw, axis=0))
+            with warnings.catch_warnings():    # an output hidden in every row (nav's peer goals): nan -> 0
+                warnings.simplefilter("ignore", RuntimeWarning)
+                y_mean, y_std = np.nan_to_num(np.nanmean(y_raw, axis=0)), np.nan_to_num(np.nanstd(y_raw, axis=0))
             y_raw = np.where(w_tr, y_raw, y_mean)
         else:
             y_mean, y_std = y_raw.mean(axis=0), y_raw.std(axis=0)
