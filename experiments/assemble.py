@@ -111,9 +111,11 @@ def _not_run(env: str, profile: str, profile_file: Path | None, held: set, missi
         return [f"Not estimated: {err}."]
     several = len({a for a, _, _ in [*held, *missing]}) > 1
     lines = ["Estimated from the seconds per unit (transition, or training row × epoch × member) the held "
-             "slices measured (`rates.json`; a stage they did not measure is priced at the planner's default "
-             "rate, marked *), for the cells a block does not share with a held one. Wall minutes assume "
-             "perfect packing; the analyses (`--analysis all`) come on top, once the whole grid is done.", "",
+             "slices measured (`rates.json`): at the block's own agents and observation where a held slice "
+             "measured them (another regime), else at its agents, else pooled over the held slices (a stage "
+             "they did not measure is priced at the planner's default rate, marked *), for the cells a block "
+             "does not share with a held one. Wall minutes assume perfect packing; the analyses "
+             "(`--analysis all`) come on top, once the whole grid is done.", "",
              "| block | stage | cells | core-min per cell | core-min |", "|---|---|---|---|---|"]
     totals = {}
     for b, per in costs.items():

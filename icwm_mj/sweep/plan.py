@@ -238,6 +238,20 @@ def rate_key(cell: Cell) -> str:
     return cell.stage
 
 
+def rate_keys(cell: Cell) -> tuple[str, ...]:
+    """The keys a cell's measured rate is pooled under, most specific first: its :func:`rate_key`
+    within its own agents and observation (``@env/agents/obs``, any regime), within its agents
+    (``@env/agents``), then over everything measured.
+
+    :func:`estimate` takes the first that has been measured: a row costs differently with the agents'
+    count (the state's width, and early stopping, which ends a big dataset's fits in fewer epochs),
+    so navigation's 2-agent models cost 2-3x less per unit than the 3- and 4-agent ones."""
+    key, t = rate_key(cell), cell.tags
+    if all(k in t for k in ("env", "agents", "obs")):
+        return f"{key}@{t['env']}/{t['agents']}/{t['obs']}", f"{key}@{t['env']}/{t['agents']}", key
+    return (key,)
+
+
 def _targeted(cell: Cell) -> str | None:
     """The targeted ζ kind a dataset cell collects with (None: another stage, or uniform, held or
     OU ζ, which cost alike)."""
@@ -246,7 +260,7 @@ def _targeted(cell: Cell) -> str | None:
 
 
 def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
-    """Seconds per unit by :func:`rate_key`, from every ``done.json`` under each root's ``cells/``,
+    """Seconds per unit by each of :func:`rate_keys`, from every ``done.json`` under each root's ``cells/``,
     or from a root's ``rates.json`` (what a sweep's outputs folder keeps, e.g. ``results/give_way``).
 
     Raises ValueError naming a root that has neither, so a mistyped ``--rates-from`` is not ignored.
@@ -276,13 +290,14 @@ def measured_rates(roots: Iterable[Path]) -> dict[str, float]:
 def _add(sums: dict[str, list[float]], cell: Cell, rec: dict) -> None:
     units = cell.config.get("_units")
     if units:
-        s = sums[rate_key(cell)]
-        s[0] += float(rec.get("seconds", 0.0))
-        s[1] += float(units)
+        for key in rate_keys(cell):
+            s = sums[key]
+            s[0] += float(rec.get("seconds", 0.0))
+            s[1] += float(units)
 
 
 def write_rates(plan: Plan, store: CellStore, out_dir: Path) -> Path:
-    """``out_dir/rates.json``: the measured seconds and units per :func:`rate_key` of ``plan``'s
+    """``out_dir/rates.json``: the measured seconds and units per :func:`rate_keys` of ``plan``'s
     finished cells, so a committed results folder can feed another machine's ``--rates-from``."""
     from icwm_mj.io import atomic_write_text
 
@@ -296,11 +311,18 @@ def write_rates(plan: Plan, store: CellStore, out_dir: Path) -> Path:
     return atomic_write_text(Path(out_dir) / "rates.json", json.dumps(body, indent=1))
 
 
+def is_measured(cell: Cell, rates: dict[str, float]) -> bool:
+    """Whether :func:`estimate` prices ``cell`` at a measured rate (else a default one)."""
+    return any(k in rates for k in rate_keys(cell))
+
+
 def estimate(cell: Cell, rates: dict[str, float]) -> float:
+    """Core-seconds ``cell`` should take: its units at the most specific measured rate
+    (:func:`rate_keys`), else at :data:`DEFAULT_RATES`."""
     units = float(cell.config.get("_units") or 1)
-    k = rate_key(cell)
-    if k in rates:
-        return rates[k] * units
+    for k in rate_keys(cell):
+        if k in rates:
+            return rates[k] * units
     base, zeta = DEFAULT_RATES[cell.stage], _targeted(cell)
     if zeta:
         base = TARGETED_DATASET_RATES[zeta]
@@ -318,7 +340,7 @@ def stage_costs(cells: Iterable[Cell], rates: dict[str, float]) -> dict[str, dic
         s = out.setdefault(c.stage, {"cells": 0, "core_seconds": 0.0, "measured": True})
         s["cells"] += 1
         s["core_seconds"] += estimate(c, rates)
-        s["measured"] &= rate_key(c) in rates
+        s["measured"] &= is_measured(c, rates)
     return {st: out[st] for st in STAGE_ORDER if st in out}
 
 
@@ -333,7 +355,7 @@ def describe(plan: Plan, store: CellStore, rates: dict[str, float], workers: int
         st = Counter(store.status(c) for c in cells)
         left = sum(estimate(c, rates) for c in cells if st and store.status(c) != "done")
         left_total += left
-        measured = any(rate_key(c) in rates for c in cells)
+        measured = any(is_measured(c, rates) for c in cells)
         rows.append(f"  {stage:10s} {len(cells):5d} cells  done {st['done']:5d}  failed {st['failed']:4d}  "
                     f"pending {st['pending']:5d}  est. left {left / 60:8.1f} core-min"
                     f" ({'measured' if measured else 'default'} rate)")

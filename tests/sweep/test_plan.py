@@ -90,3 +90,41 @@ def test_targeted_datasets_are_priced_at_their_own_rate():
     assert estimate(by_zeta["cloud"], {}) == TARGETED_DATASET_RATES["cloud"] * n
     assert estimate(by_zeta["uniform"], {}) == DEFAULT_RATES["dataset"]["give_way"] * n
     assert estimate(by_zeta["cloud"], {"dataset:give_way:train:cloud": 0.5}) == 0.5 * n     # a measured rate wins
+
+
+def test_a_block_is_priced_at_its_own_agents_rate_before_the_pooled_one(tmp_path):
+    """Navigation's paper grid: a 2-agent / partial model cell takes the rate measured on its own
+    block, else on 2 agents under the other observation, else the rate pooled over every block
+    (what the 3- and 4-agent slices alone measure), and write_rates keeps all three levels."""
+    from icwm_mj.sweep.plan import estimate, is_measured, measured_rates, rate_keys, write_rates
+
+    plan = build_plan(load_profile("navigation", "paper"), experts={})
+    by_block = {(c.tags["agents"], c.tags["obs"]): c for c in plan.select("model") if c.tags["model"] == "awm"}
+    two_partial, two_full, three_full = by_block[(2, "partial")], by_block[(2, "full")], by_block[(3, "full")]
+    assert rate_keys(two_partial) == ("model:awm@navigation/2/partial", "model:awm@navigation/2", "model:awm")
+    n = two_partial.config["_units"]
+    pooled = {"model:awm": 1e-5}
+    assert estimate(two_partial, pooled) == 1e-5 * n and is_measured(two_partial, pooled)
+    assert not is_measured(two_partial, {"model:icwm": 1e-5})
+    agents = {**pooled, "model:awm@navigation/2": 4e-6}
+    assert estimate(two_partial, agents) == 4e-6 * n
+    own = {**agents, "model:awm@navigation/2/partial": 3e-6}
+    assert estimate(two_partial, own) == 3e-6 * n
+
+    # measured on 2/full (100 s) and 3/full (300 s) cells: 2/partial takes 2/full's rate, not the mean
+    store = CellStore(tmp_path)
+    for cell, seconds in ((two_full, 100.0), (three_full, 300.0)):
+        store.path(cell).mkdir(parents=True)
+        (store.path(cell) / "config.json").write_text(json.dumps(
+            {"stage": cell.stage, "config": cell.config, "inputs": {}, "tags": cell.tags}))
+        (store.path(cell) / "done.json").write_text(json.dumps({"seconds": seconds}))
+    rates = measured_rates([tmp_path])
+    u2, u3 = two_full.config["_units"], three_full.config["_units"]
+    assert rates["model:awm@navigation/2"] == 100.0 / u2
+    assert rates["model:awm"] == 400.0 / (u2 + u3)
+    assert estimate(two_partial, rates) == 100.0 / u2 * n
+    assert "model:awm@navigation/2/partial" not in rates
+    written = json.loads(write_rates(plan, store, tmp_path).read_text())["rates"]
+    assert {"model:awm", "model:awm@navigation/2", "model:awm@navigation/2/full",
+            "model:awm@navigation/3", "model:awm@navigation/3/full"} == set(written)
+    assert written["model:awm@navigation/2/full"]["seconds"] == 100.0
