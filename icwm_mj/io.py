@@ -209,6 +209,25 @@ def verify_data(path: str | os.PathLike, sha256: object, nbytes: object = None, 
                             f"{str(sha256)[:16]}... (corrupt or replaced file)")
 
 
+def read_checkpoint(folder: str | os.PathLike, blob: str, hash_field: str, *, schema_version: int,
+                    what: str = "checkpoint") -> tuple[dict, bytes]:
+    """A checkpoint folder's verified ``manifest.json`` and the bytes of its ``blob`` file, whose
+    hash the manifest keeps under ``hash_field``. Raises :class:`CheckpointError` naming the field
+    (``path`` when the folder cannot be read; ``what`` names the kind of checkpoint there)."""
+    folder = Path(folder)
+    try:
+        manifest = read_manifest(folder / "manifest.json", schema_version=schema_version)
+        data = (folder / blob).read_bytes()
+        verify_data(folder / blob, manifest.get(hash_field), field=hash_field, data=data)
+    except ManifestError as err:
+        if err.field == "manifest":   # missing or unreadable
+            raise CheckpointError(f"path: cannot read {what} at {folder}: {err}") from err
+        raise CheckpointError(f"{err.field}: {err}") from err
+    except OSError as err:
+        raise CheckpointError(f"path: cannot read {what} at {folder}: {err}") from err
+    return manifest, data
+
+
 def _short(value: object) -> str:
     text = json.dumps(value, ensure_ascii=False)
     return text if len(text) <= 60 else text[:57] + "..."

@@ -12,8 +12,10 @@ import pytest
 
 from icwm_mj.io import (
     MANIFEST_HASH,
+    CheckpointError,
     ManifestError,
     atomic_write_bytes,
+    read_checkpoint,
     read_manifest,
     remove_stale_temps,
     verify_data,
@@ -112,6 +114,27 @@ def test_verify_data(tmp_path):
     assert info.value.field == "weights_sha256"
     with pytest.raises(ManifestError, match="missing"):
         verify_data(tmp_path / "gone.bin", digest)
+
+
+def test_read_checkpoint_names_the_field(tmp_path):
+    """One reader for every checkpoint folder (world models, spine-and-cloud flows): the manifest and
+    the blob's bytes when they match, else a CheckpointError naming the path, schema or hash field."""
+    import hashlib
+    blob = b"weights" * 50
+    atomic_write_bytes(tmp_path / "w.pt", blob)
+    write_manifest(tmp_path / "manifest.json", {"schema_version": 3, "w_sha256": hashlib.sha256(blob).hexdigest()})
+    manifest, data = read_checkpoint(tmp_path, "w.pt", "w_sha256", schema_version=3)
+    assert data == blob and manifest["schema_version"] == 3
+    with pytest.raises(CheckpointError, match=r"^schema_version: "):
+        read_checkpoint(tmp_path, "w.pt", "w_sha256", schema_version=4)
+    with pytest.raises(CheckpointError, match=r"^path: cannot read spine-cloud checkpoint at .*gone"):
+        read_checkpoint(tmp_path / "gone", "w.pt", "w_sha256", schema_version=3, what="spine-cloud checkpoint")
+    (tmp_path / "w.pt").write_bytes(blob[:-1] + b"x")
+    with pytest.raises(CheckpointError, match=r"^w_sha256: .*corrupt or replaced"):
+        read_checkpoint(tmp_path, "w.pt", "w_sha256", schema_version=3)
+    (tmp_path / "w.pt").unlink()
+    with pytest.raises(CheckpointError, match=r"^path: cannot read checkpoint at "):
+        read_checkpoint(tmp_path, "w.pt", "w_sha256", schema_version=3)
 
 
 def test_stale_temp_of_a_dead_writer_is_removed_a_live_ones_kept(tmp_path):

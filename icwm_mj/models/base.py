@@ -34,7 +34,7 @@ from torch import nn
 
 from icwm_mj.data import Transitions, observed_std
 from icwm_mj.envs.schema import MISSING
-from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
+from icwm_mj.io import atomic_write_bytes, read_checkpoint, write_manifest
 from icwm_mj.models.derived import DerivedOutputs
 from icwm_mj.models.ensemble import member_generators
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, MaskError, NotFittedError
@@ -428,16 +428,7 @@ class WorldModel:
     def load(path: str | os.PathLike, device: str = "auto") -> "WorldModel":
         """Load a checkpoint written by :meth:`save` (any kind); verifies the weights' hash."""
         path = Path(path)
-        try:
-            manifest = read_manifest(path / "manifest.json", schema_version=SCHEMA_VERSION)
-            blob = (path / "weights.pt").read_bytes()
-            verify_data(path / "weights.pt", manifest.get("weights_sha256"), field="weights_sha256", data=blob)
-        except ManifestError as err:
-            if err.field == "manifest":   # missing or unreadable
-                raise CheckpointError(f"path: cannot read checkpoint at {path}: {err}") from err
-            raise CheckpointError(f"{err.field}: {err}") from err
-        except OSError as err:
-            raise CheckpointError(f"path: cannot read checkpoint at {path}: {err}") from err
+        manifest, blob = read_checkpoint(path, "weights.pt", "weights_sha256", schema_version=SCHEMA_VERSION)
         cls = WorldModel._registry.get(manifest.get("kind", ""))
         if cls is None:
             raise CheckpointError(f"kind: unknown model kind {manifest.get('kind')!r}")

@@ -32,7 +32,7 @@ import zuko
 
 from icwm_mj.data import Transitions
 from icwm_mj.envs.schema import MISSING
-from icwm_mj.io import ManifestError, atomic_write_bytes, read_manifest, verify_data, write_manifest
+from icwm_mj.io import atomic_write_bytes, read_checkpoint, write_manifest
 from icwm_mj.models.base import _PREDICT_CHUNK, WorldModel, load_model
 from icwm_mj.models.errors import CheckpointError, ConfigError, DatasetError, NotFittedError
 from icwm_mj.models.targets import complete_rows
@@ -197,16 +197,8 @@ class SpineCloud:
     def load(path: str | os.PathLike, device: str = "auto") -> "SpineCloud":
         """Load a spine-and-cloud directory written by :meth:`save`; verifies the cloud's hash."""
         path = Path(path)
-        try:
-            manifest = read_manifest(path / "manifest.json", schema_version=CLOUD_SCHEMA_VERSION)
-            blob = (path / "cloud.pt").read_bytes()
-            verify_data(path / "cloud.pt", manifest.get("cloud_sha256"), field="cloud_sha256", data=blob)
-        except ManifestError as err:
-            if err.field == "manifest":   # missing or unreadable
-                raise CheckpointError(f"path: cannot read spine-cloud checkpoint at {path}: {err}") from err
-            raise CheckpointError(f"{err.field}: {err}") from err
-        except OSError as err:
-            raise CheckpointError(f"path: cannot read spine-cloud checkpoint at {path}: {err}") from err
+        manifest, blob = read_checkpoint(path, "cloud.pt", "cloud_sha256", schema_version=CLOUD_SCHEMA_VERSION,
+                                         what="spine-cloud checkpoint")
         spine = load_model(path / "spine", device)
         if spine.kind != manifest.get("spine_kind"):
             raise CheckpointError(f"spine_kind: {path / 'spine'} holds a {spine.kind!r} model, the manifest "
