@@ -113,6 +113,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="a slice, as experiments.run cut it: its files go to OUT/ENV/PROFILE/slices/NAME")
     ap.add_argument("--obs", nargs="+", default=None, help="a slice's observation modes (as experiments.run)")
     ap.add_argument("--regime", nargs="+", default=None, help="a slice's collection regimes (as experiments.run)")
+    ap.add_argument("--replicate", type=int, nargs="+", default=None,
+                    help="a slice's replicates (as experiments.run); --replicates N then counts within them")
     ap.add_argument("--analysis", nargs="+", default=["all"], help="names, or all")
     ap.add_argument("--ablation-sigmas", nargs="+", type=float, default=None,
                     help="retrain the mask ablation at these σ only (default: all)")
@@ -136,12 +138,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         profile = load_profile(args.env, args.profile, path=args.profile_file,
-                               overrides=slice_overrides(args.agents, args.obs, args.regime))
+                               overrides=slice_overrides(args.agents, args.obs, args.regime, args.replicate))
     except ProfileError as err:                       # a bad env or preset: one line, exit 2, nothing written
         print(f"experiments.analyses: {err}", file=sys.stderr)
         return 2
     root = Path(args.out)
-    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime)
+    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime, args.replicate)
     out_dir.mkdir(parents=True, exist_ok=True)
     experts = read_expert_pins(root / args.env / args.profile / "experts.json")   # experiments.run's pins
     ctx = SweepContext(args.env, profile, root, out_dir, build_plan(profile, experts=experts), CellStore(root))

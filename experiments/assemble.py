@@ -26,7 +26,7 @@ def assemble(folders: list[Path], out: Path, env: str, command: str, profile_fil
     from icwm_mj.io import atomic_write_text
     from icwm_mj.sweep.report import baseline_section, claim_c3, claim_c4, claim_c5, coverage_section, uniform_tables
     from icwm_mj.sweep.results import Results, write_results
-    from icwm_mj.sweep.slices import read_slices
+    from icwm_mj.sweep.slices import coverage, describe_block, held_replicates, read_slices
     from icwm_mj.viz.sweep import all_figures
 
     slices = read_slices(folders, env)
@@ -37,16 +37,16 @@ def assemble(folders: list[Path], out: Path, env: str, command: str, profile_fil
     figures = all_figures(pq_path, out / "figures")
     r = Results.read(pq_path)
     grid = [tuple(b) for b in first["grid"]]
-    held = {tuple(b) for _, rec in slices for b in rec["blocks"]}
-    missing = [b for b in grid if b not in held]
+    held, missing = coverage(slices)
+    n_missing = len({b for b, reps in missing if reps is None})
     unfinished = [rec for _, rec in slices if rec["done"] < rec["cells"]]
     commits = sorted({c for _, rec in slices for c in _commits(rec)})
     models = list(dict.fromkeys(m for _, rec in slices for m in rec["models"]))
     lines = [f"# {env} — profile `{first['profile']}`, assembled from {len(slices)} slice(s)", "",
              f"Command: `{command}`  ",
-             f"Grid: {len(grid)} blocks (agents × obs × regime); these slices hold {len(grid) - len(missing)}"
-             + (f"; **missing: {', '.join(f'{a} agents/{o}/{g}' for a, o, g in missing)}** — the claims below use "
-                "only the blocks held." if missing else "; the whole grid.")
+             f"Grid: {len(grid)} blocks (agents × obs × regime); these slices hold {len(grid) - n_missing}"
+             + (f"; **missing: {', '.join(describe_block(b, reps) for b, reps in missing)}** — the claims below "
+                "use only the blocks (and replicates) held." if missing else "; the whole grid.")
              + "".join(f" **Unfinished: slice {rec['slice']} holds {rec['done']} of its {rec['cells']} cells** "
                        "(a run stopped or cut by `--budget-minutes`): its blocks enter the claims with the cells done."
                        for rec in unfinished), "",
@@ -57,7 +57,8 @@ def assemble(folders: list[Path], out: Path, env: str, command: str, profile_fil
              "| slice | blocks | cells done | core-min | wall min | commit | written (UTC) | report |",
              "|---|---|---|---|---|---|---|---|"]
     for d, rec in slices:
-        blocks = "; ".join(f"{a}/{o}/{g}" for a, o, g in rec["blocks"])
+        blocks = "; ".join(describe_block(tuple(b), held_replicates(rec)).replace(" agents/", "/")
+                           for b in rec["blocks"])
         lines.append(f"| {rec['slice']} | {blocks} | {rec['done']} of {rec['cells']} | {rec['core_minutes']} | "
                      f"{rec['wall_minutes']} | {', '.join(f'`{c}`' for c in _commits(rec))} | {rec['written_at']} | "
                      f"[report]({_rel(d / 'report.md', out)}) |")
@@ -90,26 +91,29 @@ BUDGET_MINUTES = 140
 """The budget of one run in the commands the report gives (a slice must fit 150 min)."""
 
 
-def _not_run(env: str, profile: str, profile_file: Path | None, held: set, missing: list,
+def _not_run(env: str, profile: str, profile_file: Path | None, held: list, missing: list,
              folders: list[Path]) -> list[str]:
-    """What each missing block costs at the held slices' measured rates (their ``rates.json``), per
-    stage and per cell, and the commands that run it: the report's statement for blocks too long
-    for this machine (two_door's high regime) as for those merely not run yet."""
+    """What each missing ``(block, replicates)`` costs at the held slices' measured rates (their
+    ``rates.json``), per stage and per cell, and the commands that run it: the report's statement for
+    blocks too long for this machine (two_door's high regime) as for those merely not run yet."""
     from icwm_mj.sweep.plan import build_plan, measured_rates, stage_costs
     from icwm_mj.sweep.profile import ProfileError, load_profile
+    from icwm_mj.sweep.slices import describe_block
 
-    def cells(block):
-        a, o, g = block
-        p = load_profile(env, profile, path=profile_file, overrides={"agents": [a], "obs": [o], "use_regimes": [g]})
+    def cells(block, reps):
+        (a, o, g), more = block, {"use_replicates": sorted(reps)} if reps is not None else {}
+        p = load_profile(env, profile, path=profile_file,
+                         overrides={"agents": [a], "obs": [o], "use_regimes": [g], **more})
         return build_plan(p, experts={}).cells
 
     try:
         rates = measured_rates(folders)
-        shared = {c.key for b in held for c in cells(b)}   # a block's truth and evaluation sets may be held
-        costs = {b: stage_costs([c for c in cells(b) if c.key not in shared], rates) for b in missing}
+        shared = {c.key for b, reps in held for c in cells(b, reps)}   # a block's truth and evaluation sets may be held
+        costs = {(b, reps): stage_costs([c for c in cells(b, reps) if c.key not in shared], rates)
+                 for b, reps in missing}
     except (ProfileError, ValueError) as err:
         return [f"Not estimated: {err}."]
-    several = len({a for a, _, _ in [*held, *missing]}) > 1
+    several = len({b[0] for b, _ in [*held, *missing]}) > 1
     lines = ["Estimated from the seconds per unit (transition, or training row × epoch × member) the held "
              "slices measured (`rates.json`): at the block's own agents and observation where a held slice "
              "measured them (another regime), else at its agents, else pooled over the held slices (a stage "
@@ -118,21 +122,22 @@ def _not_run(env: str, profile: str, profile_file: Path | None, held: set, missi
              "(`--analysis all`) come on top, once the whole grid is done.", "",
              "| block | stage | cells | core-min per cell | core-min |", "|---|---|---|---|---|"]
     totals = {}
-    for b, per in costs.items():
-        totals[b] = sum(s["core_seconds"] for s in per.values()) / 60
+    for (b, reps), per in costs.items():
+        name = describe_block(b, reps).replace(" agents/", "/")
+        totals[(b, reps)] = sum(s["core_seconds"] for s in per.values()) / 60
         for st, s in per.items():
-            lines.append(f"| {b[0]}/{b[1]}/{b[2]} | {st}{'' if s['measured'] else ' *'} | {s['cells']} | "
+            lines.append(f"| {name} | {st}{'' if s['measured'] else ' *'} | {s['cells']} | "
                          f"{s['core_seconds'] / 60 / s['cells']:.3g} | {s['core_seconds'] / 60:.1f} |")
-        lines.append(f"| {b[0]}/{b[1]}/{b[2]} | **total** | {sum(s['cells'] for s in per.values())} | | "
-                     f"**{totals[b]:.0f}** |")
+        lines.append(f"| {name} | **total** | {sum(s['cells'] for s in per.values())} | | "
+                     f"**{totals[(b, reps)]:.0f}** |")
     lines += ["", "| block | core-min | wall min, 2 cores | budgeted runs (2 cores) | wall min, 16-core Ray cluster | "
               "command |", "|---|---|---|---|---|---|"]
-    for b, total in totals.items():
+    for (b, reps), total in totals.items():
         a, o, g = b
         cmd = (f"python -m experiments.run --env {env} --profile {profile}" + (f" --agents {a}" if several else "")
-               + f" --obs {o} --regime {g}")
+               + f" --obs {o} --regime {g}" + (f" --replicate {' '.join(map(str, sorted(reps)))}" if reps else ""))
         runs = max(1, math.ceil(total / 2 / BUDGET_MINUTES))
-        lines.append(f"| {a}/{o}/{g} | {total:.0f} | {total / 2:.0f} | {runs} | "
+        lines.append(f"| {describe_block(b, reps).replace(' agents/', '/')} | {total:.0f} | {total / 2:.0f} | {runs} | "
                      f"{total / 16:.0f} | `{cmd} --budget-minutes {BUDGET_MINUTES}` (rerun until it exits 0), or "
                      f"`{cmd} --executor ray --address HOST:6379 --out /shared/runs` |")
     model = sum(per.get("model", {}).get("core_seconds", 0.0) for per in costs.values()) / 60

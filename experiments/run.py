@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--agents", type=int, nargs="+", default=None, help="restrict agent counts (navigation: 2 3 4)")
     ap.add_argument("--obs", nargs="+", default=None, help="restrict observation modes")
     ap.add_argument("--regime", nargs="+", default=None, help="restrict collection regimes (e.g. normal)")
+    ap.add_argument("--replicate", type=int, nargs="+", default=None,
+                    help="restrict replicates (training-data seeds 0..replicates-1), e.g. 0 1: a block in "
+                         "slices that each fit a sitting")
     ap.add_argument("--executor", default="local", choices=("local", "ray", "serial"))
     ap.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel cells")
@@ -181,12 +184,12 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         profile = load_profile(args.env, args.profile, path=args.profile_file,
-                               overrides=slice_overrides(args.agents, args.obs, args.regime))
+                               overrides=slice_overrides(args.agents, args.obs, args.regime, args.replicate))
     except ProfileError as err:                       # a bad env, preset or key: one line, exit 2
         print(f"experiments.run: {err}", file=sys.stderr)
         return 2
     root = Path(args.out).resolve()
-    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime)
+    out_dir = slice_dir(root, args.env, args.profile, args.agents, args.obs, args.regime, args.replicate)
     store = CellStore(root)
     t_plan = time.time()
     pins_path = root / args.env / args.profile / "experts.json"      # pinned per profile, not per slice

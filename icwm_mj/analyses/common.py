@@ -39,7 +39,8 @@ class AnalysisOptions:
         uncertainty_sigmas: σ of the spine-and-cloud fits (σ = 0: FOCUS and BC-WM).
         ablation_sigmas: restrict the mask ablation's retraining to these σ (None: every σ of the sweep).
         replicates: use the models of the first this many replicates of each (obs, regime, σ) cell
-            (None: all): the retraining and cloud fits cost per model cell.
+            (None: all), counted within the replicates the run holds (``SweepProfile.replicate_ids``):
+            the retraining and cloud fits cost per model cell.
     """
 
     fig_sigmas: tuple[float, ...] = (0.01, 0.5, 0.99)
@@ -137,8 +138,15 @@ def _coverage(ctx, opts: AnalysisOptions) -> str:
              for o, r in groups]
     return (f"*Coverage: {len(done)} of the sweep's {len(allm)} model cells were finished "
             f"({'; '.join(parts) or 'none'}); profile `{ctx.profile.name}`"
-            + (f"; this analysis uses the models of replicates 0–{opts.replicates - 1} of each cell"
+            + (f"; this analysis uses the models of replicate(s) {_used(ctx, opts)} of each cell"
                if opts.replicates is not None else "") + ".*")
+
+
+def _used(ctx, opts: AnalysisOptions) -> str:
+    """``0``, ``0–2`` or ``3, 5``: the replicates ``opts.replicates`` selects."""
+    ids = ctx.profile.replicate_ids[:opts.replicates]
+    return f"{ids[0]}–{ids[-1]}" if len(ids) > 1 and list(ids) == list(range(ids[0], ids[-1] + 1)) else \
+        ", ".join(map(str, ids))
 
 
 def write_summary(ctx, name: str, summary: dict, opts: AnalysisOptions) -> None:
@@ -175,8 +183,8 @@ def _jsonable(o: Any) -> Any:
 def model_cells(ctx, opts: AnalysisOptions, **tags) -> list:
     """The sweep's finished model cells matching ``tags`` (of the first ``opts.replicates`` replicates),
     in report order."""
-    cells = [c for c in ctx.cells("model", **tags)
-             if opts.replicates is None or c.tags.get("replicate", 0) < opts.replicates]
+    used = None if opts.replicates is None else set(ctx.profile.replicate_ids[:opts.replicates])
+    cells = [c for c in ctx.cells("model", **tags) if used is None or c.tags.get("replicate", 0) in used]
     return sorted(cells, key=lambda c: (c.tags["obs"], c.tags["regime"], c.tags.get("replicate", 0),
                                         MODEL_ORDER.index(c.tags["model"]) if c.tags["model"] in MODEL_ORDER else 99,
                                         c.tags["sigma"]))

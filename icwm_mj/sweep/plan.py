@@ -150,7 +150,7 @@ def build_plan(profile: SweepProfile, experts: dict | None = None) -> Plan:
             for obs in p.obs:
                 base, expert, truth, evals = shared[(agents, obs)]
                 n = regime.transitions or PROFILES[regime.collect_profile].train_transitions(env, agents, obs)
-                for rep in range(p.replicates):
+                for rep in p.replicate_ids:
                     for sigma in sigmas:
                         tags = {**base, "regime": regime.name, "replicate": rep, "sigma": sigma,
                                 "transitions": n}

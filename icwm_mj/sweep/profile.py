@@ -66,6 +66,9 @@ class SweepProfile:
         seed: base seed of datasets, ground truth and models.
         replicates: independent training datasets per (obs, agents, regime, σ) (different
             collection seeds); > 1 gives the within-σ-cell variation the C5 test needs.
+        use_replicates: the replicates this run holds (a slice's ``--replicate``), each in
+            ``range(replicates)``; () holds all of them. Replicate r's cells have the same keys
+            whichever slice runs them.
         batch: worlds stepped together when collecting training data.
         eval_episodes: episodes of each of the three evaluation sets.
         eval_max_steps: cut evaluation episodes at this many steps (0: the env's limit).
@@ -93,6 +96,7 @@ class SweepProfile:
     seeds: int = 5
     seed: int = 0
     replicates: int = 1
+    use_replicates: tuple[int, ...] = ()
     batch: int = 64
     eval_episodes: int = 50
     eval_max_steps: int = 0
@@ -112,6 +116,11 @@ class SweepProfile:
     model_config: dict[str, Any] = field(default_factory=dict)
     model_config_by_model: dict[str, dict[str, Any]] = field(default_factory=dict)
     eval_sets: tuple[str, ...] = ("adversarial", "biased_optimal", "random")
+
+    @property
+    def replicate_ids(self) -> tuple[int, ...]:
+        """The replicates this run holds, in order: ``use_replicates``, or all of them."""
+        return tuple(sorted(self.use_replicates)) if self.use_replicates else tuple(range(self.replicates))
 
     def __post_init__(self) -> None:
         from icwm_mj.settings import check_args
@@ -144,6 +153,10 @@ class SweepProfile:
                      "truth_states", "epochs", "batch_size"):
             if not _integer(getattr(self, name)) or getattr(self, name) < 1:
                 raise ProfileError(f"{name}: must be a positive integer, got {getattr(self, name)!r}")
+        bad = [r for r in self.use_replicates if not _integer(r) or not 0 <= r < self.replicates]
+        if bad or len(set(self.use_replicates)) < len(self.use_replicates):
+            raise ProfileError(f"use_replicates: need distinct integers in 0..{self.replicates - 1} "
+                               f"(replicates = {self.replicates}), got {list(self.use_replicates)}")
         for name in ("seed", "eval_max_steps", "discovery_max_transitions", "patience"):
             if not _integer(getattr(self, name)) or getattr(self, name) < 0:
                 raise ProfileError(f"{name}: must be an integer >= 0, got {getattr(self, name)!r}")
@@ -300,7 +313,7 @@ def load_profile(env: str, preset: str = "paper", *, path: str | Path | None = N
     extra = set(data) - known
     if extra:
         raise ProfileError(f"{path} [{preset}]: unknown keys {sorted(extra)} (known: {sorted(known)})")
-    for k in ("sigmas", "obs", "agents", "models", "sigma0_models", "algorithms", "eval_sets"):
+    for k in ("sigmas", "obs", "agents", "models", "sigma0_models", "algorithms", "eval_sets", "use_replicates"):
         if k in data:
             if not isinstance(data[k], (list, tuple)):
                 raise ProfileError(f"{k}: must be a list, got {data[k]!r}")

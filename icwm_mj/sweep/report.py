@@ -446,7 +446,9 @@ def write_report(path: Path, *, plan: Plan, store: CellStore, results_path: Path
               ("C5 — the graph–error association is σ's common cause (vanishes within σ cells; AWM shows it too)",
                claim_c5(r))]
     out += ["", "## Claims", "",
-            f"Replicates: {p.replicates} independent training datasets per (obs, regime, σ); K = {p.seeds} "
+            f"Replicates: {len(p.replicate_ids)} independent training datasets per (obs, regime, σ)"
+            + (f" (replicates {', '.join(map(str, p.replicate_ids))} of {p.replicates})" if p.use_replicates else "")
+            + f"; K = {p.seeds} "
             "ensemble member(s) each, averaged into one unit per dataset.", "", "| claim | verdict |", "|---|---|"]
     out += [f"| {t} | **{c['verdict']}** |" for t, c in claims]
     if not complete:

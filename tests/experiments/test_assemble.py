@@ -109,3 +109,42 @@ def test_an_unfinished_slice_is_named(tmp_path):
     assert assemble(["--env", "give_way", "--slices", str(folder), "--out", str(tmp_path / "a")]) == 0
     report = (tmp_path / "a" / "report.md").read_text()
     assert f"**Unfinished: slice obs=full holds {rec['done']} of its {rec['cells']} cells**" in report
+
+
+def test_a_block_cut_by_replicate_assembles_to_the_whole_block(tmp_path, capsys):
+    """``--replicate 0`` and ``--replicate 1`` slices of one block assemble to the block run whole;
+    one alone names the replicate missing, prices it and gives its command; overlaps are refused."""
+    out = tmp_path / "runs"
+
+    def run_r(*extra):
+        return run(["--env", "give_way", "--profile", "tiny-replicates", "--profile-file", str(TINY),
+                    "--out", str(out), "--no-progress", "--executor", "serial", *extra])
+
+    for r in ("0", "1"):
+        assert run_r("--obs", "full", "--replicate", r) == 0
+    assert run_r("--obs", "full") == 0                      # the whole block, every cell cached
+    base = out / "give_way" / "tiny-replicates" / "slices"
+    r0, r1, whole = base / "obs=full,replicate=0", base / "obs=full,replicate=1", base / "obs=full"
+    rec = json.loads((r1 / "slice.json").read_text())
+    assert rec["replicates"] == [1] and rec["grid_replicates"] == 2 and rec["done"] == rec["cells"]
+    assert "Replicates: 1 independent training datasets per (obs, regime, σ) (replicates 1 of 2)" in \
+        (r1 / "report.md").read_text()
+    assert assemble(["--env", "give_way", "--slices", str(r0), str(r1), "--out", str(tmp_path / "a")]) == 0
+    parts, full = _rows(tmp_path / "a" / "results.parquet"), _rows(whole / "results.parquet")
+    assert len(parts) == len(full) > 50 and parts == full
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "the whole grid" in report and "| obs=full,replicate=1 | 2/full/normal (replicate 1) |" in report
+    assert assemble(["--env", "give_way", "--slices", str(r0), "--out", str(tmp_path / "b"),
+                     "--profile-file", str(TINY)]) == 0
+    report = (tmp_path / "b" / "report.md").read_text()
+    assert "**missing: 2 agents/full/normal (replicate 1)**" in report
+    cost = report.split("## Blocks not run: their cost")[1].split("\n## ")[0]
+    row = r"^\| 2/full/normal \(replicate 1\) \| ([a-z]+) \| (\d+) \|"
+    counts = {st: int(n) for st, n in re.findall(row, cost, re.M)}
+    # replicate 1's own cells only: the truth and evaluation sets are replicate 0's slice's too
+    assert counts == {"dataset": 2, "discovery": 2, "score": 2, "baseline": 2, "model": 4, "evaluate": 4}
+    assert "--obs full --regime normal --replicate 1 --budget-minutes 140`" in cost
+    capsys.readouterr()
+    assert assemble(["--env", "give_way", "--slices", str(r0), str(whole), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "block agents=2 obs=full regime=normal (replicate 0) is in both" in err and "\n" not in err

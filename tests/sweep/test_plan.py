@@ -128,3 +128,18 @@ def test_a_block_is_priced_at_its_own_agents_rate_before_the_pooled_one(tmp_path
     assert {"model:awm", "model:awm@navigation/2", "model:awm@navigation/2/full",
             "model:awm@navigation/3", "model:awm@navigation/3/full"} == set(written)
     assert written["model:awm@navigation/2/full"]["seconds"] == 100.0
+
+
+def test_replicate_slices_hold_the_whole_plans_cells_under_the_same_keys(tiny_profile_file):
+    """``--replicate 1`` plans exactly replicate 1's cells of the whole grid, keyed as there, plus the
+    block's shared truth and evaluation sets; the two replicate slices cover the whole plan."""
+    whole = _plan(tiny_profile_file, replicates=2)
+    parts = [_plan(tiny_profile_file, replicates=2, use_replicates=[r]) for r in (0, 1)]
+    shared = {c.key for c in whole.cells if "replicate" not in c.tags}       # truth, evaluation sets
+    assert len(shared) == 3
+    for r, part in zip((0, 1), parts):
+        own = {c.key for c in part.cells} - shared
+        assert own == {c.key for c in whole.cells if c.tags.get("replicate") == r}
+        assert {c.tags.get("replicate") for c in part.cells} == {None, r}
+    assert {c.key for p in parts for c in p.cells} == {c.key for c in whole.cells}
+    assert len(whole.select("model")) == 2 * len(parts[1].select("model")) == 8

@@ -53,6 +53,8 @@ BAD = [  # (overrides, the key the one-line error names)
     ({"regimes": {"normal": {"transitions": -1500}}}, "regimes.normal.transitions"),
     ({"regimes": {"normal": {"collect_profile": "huge"}}}, "regimes.normal.collect_profile"),
     ({"regimes": {"normal": {"transitons": 10}}}, "regimes.normal"), ({"sigmass": [0.5]}, "unknown keys"),
+    ({"use_replicates": [1]}, "use_replicates"), ({"use_replicates": [-1]}, "use_replicates"),
+    ({"replicates": 3, "use_replicates": [0, 0]}, "use_replicates"), ({"use_replicates": 0}, "use_replicates"),
 ]
 
 
