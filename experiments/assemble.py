@@ -80,6 +80,7 @@ def assemble(folders: list[Path], out: Path, env: str, command: str, profile_fil
                 continue
             body = md.read_text().replace("\n## ", "\n### ")
             body = body[3:] if body.startswith("## ") else body
+            body = body.replace("](figures/", f"]({_rel(d, out)}/figures/")   # the slice's own figures
             lines += ["", f"## Slice {rec['slice']}: {body.strip()}"]
     lines += ["", "## Figures", ""]
     lines += [f"![{name}](figures/{Path(fp).name})" for name, paths in figures.items() for fp in paths]

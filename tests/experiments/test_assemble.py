@@ -51,6 +51,21 @@ def test_slices_assemble_to_the_whole_grid(sliced, tmp_path):
     assert any((tmp_path / "a" / "figures").glob("*.png"))
 
 
+def test_a_slices_analysis_figures_are_linked_from_the_assembled_report(sliced, tmp_path):
+    import shutil
+
+    slices = []
+    for src in sorted((sliced / "give_way" / "tiny-slices" / "slices").iterdir()):
+        slices.append(shutil.copytree(src, tmp_path / "slices" / src.name))
+    (slices[0] / "mask-ablation.md").write_text("## Causal-mask ablation\n\n![m](figures/mask-ablation.png)\n")
+    (slices[0] / "figures" / "mask-ablation.png").write_bytes(b"png")
+    assert assemble(["--env", "give_way", "--slices", *map(str, slices), "--out", str(tmp_path / "a")]) == 0
+    report = (tmp_path / "a" / "report.md").read_text()
+    images = re.findall(r"!\[[^]]*\]\(([^)]+)\)", report)
+    assert "../slices/obs=full/figures/mask-ablation.png" in images
+    assert len(images) > 1 and all((tmp_path / "a" / link).is_file() for link in images)
+
+
 def test_a_slice_resumed_at_another_commit_says_so(sliced, tmp_path):
     import shutil
 
