@@ -183,7 +183,8 @@ def _section_uncertainty(ctx, s: dict) -> str:
         lines += ["", "**Claim C6** (paper: out of distribution the clouds widen, and the median share of dimensions "
                   "inflating > 1.5x is 14% for ICWM and 20% for AWM, ≤ 20%). Unit: one fit (one training dataset × "
                   "model); inflation > 1 by a one-sided Wilcoxon signed-rank test of each fit's log median "
-                  "inflation; agree needs p < 0.05 and a share ≤ 20%, so clouds that do not widen fail it.", "",
+                  "inflation; agree needs p < 0.05 and a share ≤ 20%, so clouds that do not widen fail it; with "
+                  f"fewer than {un.MIN_FITS} fits no test runs and the verdict is inconclusive whatever the share.", "",
                   md_table(["model", "fits (n)", "median inflation", "p (inflates)", "p (narrows)",
                              "share > 1.5x", "C6"],
                             [[NAMES.get(c["model"], c["model"]), c["n_fits"], fmt(c["median_inflation"], 3),

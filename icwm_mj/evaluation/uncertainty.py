@@ -120,12 +120,30 @@ def inflated_share(fits: Iterable[Fit], threshold: float = THRESHOLD) -> list[di
     return out
 
 
+MIN_FITS = 5
+"""The fewest fits a C6 verdict is drawn from: below it the signed-rank test has no power (its smallest
+one-sided p at n = 4 is 1/16) and a median share over 1–4 fits is not a finding either way."""
+
+
+def c6_verdict(n_fits: int, p_inflates: float, p_narrows: float, median_share: float,
+               max_share: float = 0.2) -> str:
+    """C6's verdict from its statistics: agree when the clouds widen (p < 0.05) and the median share
+    is ≤ ``max_share``; disagree when they narrow (p < 0.05) or the share exceeds ``max_share``;
+    inconclusive otherwise, and always with fewer than ``MIN_FITS`` fits (no test ran)."""
+    if n_fits < MIN_FITS:
+        return "inconclusive"
+    if np.isfinite(p_inflates) and p_inflates < 0.05 and median_share <= max_share:
+        return "agree"
+    if (np.isfinite(p_narrows) and p_narrows < 0.05) or median_share > max_share:
+        return "disagree"
+    return "inconclusive"
+
+
 def c6_test(fits: Iterable[Fit], threshold: float = THRESHOLD, max_share: float = 0.2) -> list[dict]:
     """Claim C6 as the paper states it, per model: the clouds widen out of distribution (each fit's
     median inflation > 1: one-sided Wilcoxon signed-rank of log inflation > 0, one unit per fit, i.e.
     per training dataset) while few dimensions inflate strongly (median share > ``threshold``x ≤
-    ``max_share``). ``verdict``: agree when both hold (p < 0.05); disagree when the clouds are
-    significantly *narrower* OOD or the share exceeds ``max_share``; else inconclusive."""
+    ``max_share``); ``verdict`` by :func:`c6_verdict`."""
     from scipy import stats
 
     by: dict[str, list[Fit]] = {}
@@ -135,19 +153,14 @@ def c6_test(fits: Iterable[Fit], threshold: float = THRESHOLD, max_share: float 
     for m, fs in sorted(by.items()):
         li = np.log(np.array([max(float(np.median(f.inflation)), 1e-12) for f in fs]))
         share = float(np.median([f.share_inflated(threshold) for f in fs]))
-        if li.size >= 5 and np.any(li != 0):
+        if li.size >= MIN_FITS and np.any(li != 0):
             p_up = float(stats.wilcoxon(li, alternative="greater").pvalue)
             p_down = float(stats.wilcoxon(li, alternative="less").pvalue)
         else:
             p_up = p_down = float("nan")
-        if np.isfinite(p_up) and p_up < 0.05 and share <= max_share:
-            v = "agree"
-        elif (np.isfinite(p_down) and p_down < 0.05) or share > max_share:
-            v = "disagree"
-        else:
-            v = "inconclusive"
         out.append({"model": m, "n_fits": len(fs), "median_inflation": float(np.exp(np.median(li))),
-                    "p_inflates": p_up, "p_narrows": p_down, "median_share": share, "verdict": v})
+                    "p_inflates": p_up, "p_narrows": p_down, "median_share": share,
+                    "verdict": c6_verdict(len(fs), p_up, p_down, share, max_share)})
     return out
 
 
@@ -157,5 +170,5 @@ def most_inflated(fit: Fit, k: int = 3) -> list[tuple[str, float]]:
     return [(fit.dims[i], float(fit.inflation[i])) for i in order]
 
 
-__all__ = ["THRESHOLD", "Fit", "c6_test", "inflated_share", "inflation_vs_sigma", "most_inflated", "sorted_profile",
-           "width_table"]
+__all__ = ["MIN_FITS", "THRESHOLD", "Fit", "c6_test", "c6_verdict", "inflated_share", "inflation_vs_sigma",
+           "most_inflated", "sorted_profile", "width_table"]

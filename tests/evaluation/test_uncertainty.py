@@ -58,3 +58,16 @@ def test_c6_fails_when_the_clouds_do_not_widen():
     assert out["icwm"]["verdict"] == "agree" and out["icwm"]["p_inflates"] < 0.01 and out["icwm"]["n_fits"] == 8
     assert out["awm"]["verdict"] == "disagree" and out["awm"]["median_share"] == 0.0   # no dimension inflates
     assert out["ricwm"]["verdict"] == "disagree" and out["ricwm"]["median_share"] == 0.5
+
+
+def test_c6_draws_no_verdict_from_fewer_than_five_fits():
+    """One fit whose every dimension inflates 3x is no finding: the share alone used to say disagree."""
+    from icwm_mj.evaluation.uncertainty import MIN_FITS, Fit, c6_test, c6_verdict
+
+    dims = tuple(f"d{k}" for k in range(4))
+    for n in range(1, MIN_FITS):
+        (row,) = c6_test([Fit("focus", 0.5, "full", dims, np.ones(4), np.full(4, 3.0))] * n)
+        assert row["median_share"] == 1.0 and row["n_fits"] == n and row["verdict"] == "inconclusive"
+    (row,) = c6_test([Fit("focus", 0.5, "full", dims, np.ones(4), np.full(4, 3.0))] * MIN_FITS)
+    assert row["p_inflates"] == pytest.approx(1 / 32) and row["verdict"] == "disagree"   # share 1.0 > 0.2
+    assert c6_verdict(5, 0.01, 0.99, 0.2) == "agree" and c6_verdict(5, 0.2, 0.8, 0.1) == "inconclusive"
