@@ -182,18 +182,22 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
              and np.isfinite(u["value"])]
     if len(units) < 3:
         return {"verdict": "inconclusive", "text": f"no {eval_set} model rows at σ > 0."}
-    lines = ["| obs | regime | model | Δ_var at lowest σ | at highest σ | MSE / persistence (median) | linear / "
-             "persistence | ρ(σ, Δ_var) | n | in reach |", "|---|---|---|---|---|---|---|---|---|---|"]
+    # groups are per agent count too; the column is shown only where the table holds several counts
+    many = len({u["agents"] for u in units}) > 1
+    key = "(obs, regime, agents, model)" if many else "(obs, regime, model)"
+    lines = ["| obs | regime | " + ("agents | " if many else "") + "model | Δ_var at lowest σ | at highest σ | MSE / "
+             "persistence (median) | linear / persistence | ρ(σ, Δ_var) | n | in reach |",
+             "|---|---|" + ("---|" if many else "") + "---|---|---|---|---|---|---|---|"]
     reach_units, out_of_reach = [], []
-    for (obs, regime, _agents, model), g in _groups(units, "obs", "regime", "agents", "model").items():
+    for (obs, regime, agents, model), g in _groups(units, "obs", "regime", "agents", "model").items():
         ok, ratio = _reach(g)
         sig = sorted({u["sigma"] for u in g})
         lo = np.median([u["value"] for u in g if u["sigma"] == sig[0]])
         hi = np.median([u["value"] for u in g if u["sigma"] == sig[-1]])
         one = stratified_spearman([u["sigma"] for u in g], [u["value"] for u in g], [0] * len(g))
         lin = float(np.nanmedian([u["linear_ratio"] for u in g]))
-        lines.append(f"| {obs} | {regime} | {model} | {fmt(lo)} | {fmt(hi)} | {fmt(ratio)} | {fmt(lin)} | "
-                     f"{fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
+        lines.append(f"| {obs} | {regime} | " + (f"{agents} | " if many else "") + f"{model} | {fmt(lo)} | "
+                     f"{fmt(hi)} | {fmt(ratio)} | {fmt(lin)} | {fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
         (reach_units if ok else out_of_reach).extend(g if ok else [(obs, regime, model, ratio)])
     n_groups = len(_groups(units, "obs", "regime", "agents", "model"))
     if reach_units:
@@ -208,7 +212,7 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
     lost = (f" (their models lose to ŝ_{{t+1}} = s_t, up to {fmt(worst, 3)}× its MSE, or to the linear fit), so "
             "their σ trend is not read" if out_of_reach else "")
     part1 = (f"**(a) {eval_set} error falls with σ.** Unit: one (training dataset, model), its ensemble members "
-             f"averaged. Baselines first: a (obs, regime, model) group enters the test only if its median MSE is "
+             f"averaged. Baselines first: a {key} group enters the test only if its median MSE is "
              f"below both persistence's and the linear fit's on this set; {len(out_of_reach)} of {n_groups} groups "
              f"are out of reach{lost}. "
              f"Within-group "

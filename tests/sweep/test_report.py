@@ -9,19 +9,20 @@ from icwm_mj.sweep.results import Results, _row, to_table
 SIGMAS = (0.01, 0.25, 0.5, 0.75, 0.99)
 
 
-def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r: 0.5 - 0.3 * s, linear=1.5):
-    """Model rows over σ x replicates x models (K = 1): ``error(σ, rep, model)``, ``ratio(σ, model)``."""
+def _table(error, ratio, models=("awm", "icwm"), replicates=5, graph=lambda s, r: 0.5 - 0.3 * s, linear=1.5,
+           agent_counts=(2,)):
+    """Model rows over agents x σ x replicates x models (K = 1): ``error(σ, rep, model)``, ``ratio(σ, model)``."""
     rows = []
-    for rep in range(replicates):
+    for agents, rep in ((a, r) for a in agent_counts for r in range(replicates)):
         for s in SIGMAS:
-            ds = f"d{rep}-{s}"
+            ds = f"d{agents}-{rep}-{s}"
             for alg in ("pcmciplus", "pc"):
                 for metric in ("normalized_spectral", "normalized_spectral_definite", "normalized_spectral_possible"):
-                    rows.append(_row(row_kind="discovery", obs="full", agents=2, regime="normal", replicate=rep,
+                    rows.append(_row(row_kind="discovery", obs="full", agents=agents, regime="normal", replicate=rep,
                                      sigma=s, mask=alg, metric=metric, value=graph(s, rep), dataset=ds))
             for m in models:
-                base = dict(row_kind="model", obs="full", agents=2, regime="normal", replicate=rep, sigma=s, model=m,
-                            eval_set="adversarial", dataset=ds, member=0, seed=0, graph_error=graph(s, rep))
+                base = dict(row_kind="model", obs="full", agents=agents, regime="normal", replicate=rep, sigma=s,
+                            model=m, eval_set="adversarial", dataset=ds, member=0, seed=0, graph_error=graph(s, rep))
                 rows.append(_row(**base, metric="delta_variance", value=error(s, rep, m)))
                 rows.append(_row(**base, metric="persistence_ratio", value=ratio(s, m), linear=linear))
     return Results.from_table(to_table(rows))
@@ -42,6 +43,11 @@ def test_c4_reads_a_trend_only_among_models_that_beat_persistence():
     linear = claim_c4(_table(falling, lambda s, m: 0.5, replicates=6, linear=0.2), ["awm", "icwm"])
     assert linear["parts"] == {"a": "out of reach", "b": "out of reach"}, linear["text"]
     assert "2 of 2 groups are out of reach" in lost["text"]
+    # two agent counts: one row per (agents, model), each labelled, and the groups counted per count
+    two = claim_c4(_table(falling, lambda s, m: 3.0, agent_counts=(2, 3)), ["awm", "icwm"])
+    assert "| obs | regime | agents | model |" in two["text"] and "4 of 4 groups are out of reach" in two["text"]
+    assert "| full | normal | 3 | icwm |" in two["text"] and "(obs, regime, agents, model) group" in two["text"]
+    assert "| obs | regime | model |" in lost["text"]
     rising = claim_c4(_table(lambda s, rep, m: 1.0 + s + 0.01 * rep, lambda s, m: 0.5), ["awm", "icwm"])
     assert rising["parts"]["a"] == "disagree"
 
