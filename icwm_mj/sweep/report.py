@@ -185,21 +185,23 @@ def claim_c4(r: Results, sweep_models: list[str], eval_set: str = "adversarial")
     # groups are per agent count too; the column is shown only where the table holds several counts
     many = len({u["agents"] for u in units}) > 1
     key = "(obs, regime, agents, model)" if many else "(obs, regime, model)"
-    lines = ["| obs | regime | " + ("agents | " if many else "") + "model | Δ_var at lowest σ | at highest σ | MSE / "
-             "persistence (median) | linear / persistence | ρ(σ, Δ_var) | n | in reach |",
-             "|---|---|" + ("---|" if many else "") + "---|---|---|---|---|---|---|---|"]
+    cols = ["obs", "regime", *(["agents"] if many else []), "model", "Δ_var at lowest σ", "at highest σ",
+            "MSE / persistence (median)", "linear / persistence", "ρ(σ, Δ_var)", "n", "in reach"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     reach_units, out_of_reach = [], []
-    for (obs, regime, agents, model), g in _groups(units, "obs", "regime", "agents", "model").items():
+    groups = _groups(units, "obs", "regime", "agents", "model")
+    for (obs, regime, agents, model), g in groups.items():
         ok, ratio = _reach(g)
         sig = sorted({u["sigma"] for u in g})
         lo = np.median([u["value"] for u in g if u["sigma"] == sig[0]])
         hi = np.median([u["value"] for u in g if u["sigma"] == sig[-1]])
         one = stratified_spearman([u["sigma"] for u in g], [u["value"] for u in g], [0] * len(g))
         lin = float(np.nanmedian([u["linear_ratio"] for u in g]))
-        lines.append(f"| {obs} | {regime} | " + (f"{agents} | " if many else "") + f"{model} | {fmt(lo)} | "
-                     f"{fmt(hi)} | {fmt(ratio)} | {fmt(lin)} | {fmt(one.rho, 2)} | {one.n} | {'yes' if ok else 'no'} |")
+        cells = [obs, regime, *([agents] if many else []), model, fmt(lo), fmt(hi), fmt(ratio), fmt(lin),
+                 fmt(one.rho, 2), one.n, "yes" if ok else "no"]
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
         (reach_units if ok else out_of_reach).extend(g if ok else [(obs, regime, model, ratio)])
-    n_groups = len(_groups(units, "obs", "regime", "agents", "model"))
+    n_groups = len(groups)
     if reach_units:
         res = stratified_spearman([u["sigma"] for u in reach_units], [u["value"] for u in reach_units],
                                   [(u["obs"], u["regime"], u["agents"], u["model"]) for u in reach_units])
